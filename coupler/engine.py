@@ -11,6 +11,7 @@ Units are those of the script (the paper's scene uses ``units si``).
 """
 from __future__ import annotations
 
+import itertools
 import re
 from dataclasses import dataclass, field
 
@@ -918,6 +919,9 @@ class Engine:
         self._lmp.set_fix_external_callback(fix_id, lambda _c, step, n, tag, x, f: callback(step, n, tag, x, f))
 
 
+_TOPOLOGIES = itertools.count()   # FieldComm.topology numbers, unique in the process
+
+
 class FieldComm:
     """Ghost exchange and contact finding of the plugin's fix SINTER/COMM (ctypes on the loaded
     plugin library; fixes/plugin/fix_sinter_comm.h). Every rank calls every method together.
@@ -940,10 +944,15 @@ class FieldComm:
         self._reverse.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_int]
         self._counts = lib.sinter_comm_counts
         self._counts.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
-        self._find, self._copy = lib.sinter_contacts_find, lib.sinter_contacts_copy
+        self._find, self._copy = lib.sinter_contacts_find, lib.sinter_contacts_copy64
         self._find.restype = self._copy.restype = ctypes.c_long
         self._find.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
         self._copy.argtypes = [ctypes.c_void_p, ctypes.c_char_p] + [ctypes.c_void_p] * 5
+        self._same = lib.sinter_contacts_same
+        self._same.restype = ctypes.c_int
+        self._same.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long]
+        # the last topology's index arrays (read-only) and its number (see contacts())
+        self._pairs, self.topology = None, None
         self._pcg = lib.sinter_pcg_preconditioned
         self._pcg.restype = ctypes.c_int
         self._pcg.argtypes = ([ctypes.c_void_p, ctypes.c_char_p, ctypes.c_long] + [ctypes.c_void_p] * 3
@@ -1009,6 +1018,10 @@ class FieldComm:
         all ranks): local index i (owned), partner j (owned or its ghost slot), distance (m),
         contact radius a (m) and area (m^2) of eq 7-12.
 
+        While the topology (nlocal, the slots' atom IDs, the pairs) stays as at the last call,
+        i and j are the last call's arrays (read-only) and keep their number (:meth:`topology_of`);
+        a new topology gets a new number, unique in the process.
+
         Returns
         -------
         (ndarray, ndarray, ndarray, ndarray, ndarray) or None
@@ -1016,12 +1029,35 @@ class FieldComm:
         """
         n = self._find(self._handle, self._id)
         if n < 0:
+            self._pairs = self.topology = None
             return None
-        i, j = np.empty(n, dtype=np.int32), np.empty(n, dtype=np.int32)
         d, a, area = np.empty(n), np.empty(n), np.empty(n)
-        self._copy(self._handle, self._id, i.ctypes.data, j.ctypes.data, d.ctypes.data, a.ctypes.data,
-                   area.ctypes.data)
-        return i.astype(np.int64), j.astype(np.int64), d, a, area
+        self._copy(self._handle, self._id, None, None, d.ctypes.data, a.ctypes.data, area.ctypes.data)
+        kept = self._pairs
+        if kept is None or self._same(self._handle, self._id, kept[0].ctypes.data, kept[1].ctypes.data, len(kept[0])) != 1:
+            self._pairs = kept = None   # the old arrays go (unless a graph holds them) before the new come
+            i, j = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+            self._copy(self._handle, self._id, i.ctypes.data, j.ctypes.data, None, None, None)
+            i.flags.writeable = j.flags.writeable = False   # shared by the graphs of this topology
+            self._pairs, self.topology = (i, j), next(_TOPOLOGIES)
+        return (*self._pairs, d, a, area)
+
+    def topology_of(self, i) -> int | None:
+        """The topology number of a graph whose pairs' first ends are ``i``: a key for what
+        depends on the topology alone (e.g. fixes.distributed.cluster_max's memo).
+
+        Parameters
+        ----------
+        i : ndarray
+            A graph's ``i``.
+
+        Returns
+        -------
+        int or None
+            The number if ``i`` is the array :meth:`contacts` hands out now; None otherwise (an
+            older topology, or pairs from elsewhere).
+        """
+        return self.topology if self._pairs is not None and i is self._pairs[0] else None
 
     def pcg(self, i, j, w, nslots: int, free, extra, diagonal, b, x0, rtol: float, maxiter: int,
             preconditioner: str = "jacobi", omega: float = 1.0):
@@ -1183,10 +1219,13 @@ class FieldComm:
         self._adjacency = lib.sinter_adjacency_apply
         self._adjacency.restype = None
         self._adjacency.argtypes = [c_long] + [c_ptr] * 4 + [c_long, c_ptr]
+        self._adjacency_degree = lib.sinter_adjacency_degree
+        self._adjacency_degree.restype = ctypes.c_int
+        self._adjacency_degree.argtypes = [c_ptr, ctypes.c_char_p, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long] + [c_ptr] * 3
         self._prepare, self._finish = lib.sinter_trapezoid_prepare, lib.sinter_trapezoid_finish
         self._prepare.restype = self._finish.restype = ctypes.c_int
         head = [c_ptr, ctypes.c_char_p, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long, c_long, c_ptr, c_ptr, c_ptr, c_ptr]
-        self._prepare.argtypes = head + [c_ptr] * 5 + [ctypes.c_double] + [c_ptr] * 6
+        self._prepare.argtypes = head + [c_ptr] * 5 + [ctypes.c_double] + [c_ptr] * 7
         self._finish.argtypes = head + [c_ptr] * 6
 
     LAWS = ("zohdi", "radius")
@@ -1240,6 +1279,34 @@ class FieldComm:
         self._adjacency(len(i), i.ctypes.data, j.ctypes.data, w.ctypes.data, x.ctypes.data, len(x), y.ctypes.data)
         return y
 
+    def adjacency_degree(self, i, j, w, x_own, nslots: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per own atom, the sum over its contacts of w x_(other end) (x spread to the ghost
+        slots) and of w, both folded from ghost rows, in one compiled pass (collective): eq 42's
+        right-hand side and diagonal (fixes/plugin/sinter_kernels.h sinter_adjacency_degree).
+
+        Parameters
+        ----------
+        i, j : ndarray of int64
+            Contacts (slots).
+        w : ndarray of float64
+            Weights.
+        x_own : ndarray of float64, shape (nlocal,)
+            Per own atom.
+        nslots : int
+            Own + ghost slots.
+
+        Returns
+        -------
+        adjacency, degree : ndarray, shape (nlocal,)
+        """
+        i, j = np.ascontiguousarray(i, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64)
+        w, x = np.ascontiguousarray(w, dtype=float), np.ascontiguousarray(x_own, dtype=float)
+        adjacency, degree = np.empty(len(x)), np.empty(len(x))
+        if self._adjacency_degree(self._handle, self._id, len(i), i.ctypes.data, j.ctypes.data, w.ctypes.data,
+                                  len(x), nslots, x.ctypes.data, adjacency.ctypes.data, degree.ctypes.data) != 0:
+            raise RuntimeError("fix SINTER/COMM is missing")
+        return adjacency, degree
+
     def _network_arguments(self, i, j, G, nslots, wall_p, wall_g, wall_t, held) -> list:
         """The leading ctypes arguments of both halves of the heat step; the arrays are kept
         alive by the returned list (its last element)."""
@@ -1282,16 +1349,19 @@ class FieldComm:
             The added and the full diagonal (W/K), the right-hand side (W), the warm start (K).
         slots : ndarray, shape (nslots,)
             theta* per slot (K), for :meth:`trapezoid_finish`.
+        rate_base : ndarray, shape (nlocal,)
+            The heat rate at theta* without the Joule heat (W): rate_base + joule is the rate
+            the right-hand side used, bitwise.
         """
         args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, held)
         own = [np.ascontiguousarray(v, dtype=float) for v in (held_value, capacity_rate, theta_now, rate_now, joule)]
         nlocal = len(own[0])
         w, slots = np.empty(args[2]), np.empty(nslots)
-        extra, diagonal, rhs, x0 = (np.empty(nlocal) for _ in range(4))
+        extra, diagonal, rhs, x0, base = (np.empty(nlocal) for _ in range(5))
         if self._prepare(*args[:-1], *(v.ctypes.data for v in own), float(phi),
-                         *(v.ctypes.data for v in (w, extra, diagonal, rhs, x0, slots))) != 0:
+                         *(v.ctypes.data for v in (w, extra, diagonal, rhs, x0, slots, base))) != 0:
             raise RuntimeError("fix SINTER/COMM is missing")
-        return w, extra, diagonal, rhs, x0, slots
+        return w, extra, diagonal, rhs, x0, slots, base
 
     def trapezoid_finish(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, held, joule, x, slots):
         """The second half: theta^{n+1} = theta* + x on free rows, its heat rate and wall power

@@ -79,7 +79,9 @@ def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarr
     spans). With the plugin loaded the whole search runs in its C++ (fixes/plugin/sinter_cluster.h),
     otherwise in numpy/scipy (:func:`_cluster_max_numpy`, the same passes). With ``memo`` (a dict
     the caller keeps), the last answer is reused when no rank's contacts, slots or values changed
-    (one reduction to agree on it).
+    (one reduction to agree on it); a graph whose topology the exchange numbers
+    (coupler.engine.FieldComm.topology_of) is compared by that number, the connected contacts
+    and the values, with no pass over its pairs.
 
     Parameters
     ----------
@@ -96,8 +98,14 @@ def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarr
     """
     values = np.array(values, dtype=float).reshape(g.nlocal, -1)
     if memo is not None:
-        edges = np.flatnonzero(connected_edge)
-        key = (g.tag, g.i[edges], g.j[edges], values)
+        connected_edge = np.asarray(connected_edge, dtype=bool)
+        exchange = getattr(g, "exchange", None)
+        topology = exchange.topology_of(g.i) if hasattr(exchange, "topology_of") else None
+        if topology is not None:   # slots and pairs as in every graph of this number
+            key = (np.array([topology, g.nlocal, g.n]), connected_edge, values)
+        else:
+            edges = np.flatnonzero(connected_edge)
+            key = (g.tag, g.i[edges], g.j[edges], values)
         same = "key" in memo and all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(key, memo["key"]))
         if g.allmax(float(not same)) == 0.0:
             return memo["result"].copy()
@@ -159,16 +167,18 @@ class RowLaplacian:
         Added to the diagonal (capacities, electrode or wall conductances).
     patterns : fixes.linalg.PatternCache, optional
         Where the own block's CSR pattern is kept between calls.
+    degree : ndarray, shape (nlocal,), optional
+        ``row_sum(g, w)`` when the caller has it already (e.g. from a fused compiled pass).
     """
 
-    def __init__(self, g, w, free, extra=None, patterns: PatternCache | None = None):
+    def __init__(self, g, w, free, extra=None, patterns: PatternCache | None = None, degree=None):
         self.g = g
         self.w = np.ascontiguousarray(w, dtype=float)
         self.free = np.asarray(free, dtype=bool)
         self.extra = np.zeros(g.nlocal) if extra is None else np.asarray(extra, dtype=float)
         self.patterns = patterns
         # the full diagonal of the own rows: the degrees summed over every rank's contacts
-        self.diagonal = row_sum(g, self.w) + self.extra
+        self.diagonal = (row_sum(g, self.w) if degree is None else degree) + self.extra
         self.own_free = np.flatnonzero(self.free)
         self.products = 0
 

@@ -179,6 +179,9 @@ class ThermalFix(SinterFix):
         # at the last accept: the distributed path writes only those); None: every row is
         self.owned = None
         self.trial = None
+        # the last compiled heat step's operator and answer, reused by the re-solve at the accepted
+        # state (fixes/local_solves.py trapezoidal_step_local); emptied at every accept and reject
+        self.heat_memo = {}
         self.skipped_note = False
         self.solves = 0
         self.heat_in = 0.0            # J delivered by Joule heat and conductive walls (trapezoid)
@@ -419,7 +422,8 @@ class ThermalFix(SinterFix):
         if local:
             step = trapezoidal_step_local(g, theta_now, self.heat_capacity(g)[own], ctx.dt, net, heat, rate_now,
                                           phi=ctx.phi, held=held, held_temperature=held_t,
-                                          preconditioner=self.preconditioner, patterns=self.patterns)
+                                          preconditioner=self.preconditioner, patterns=self.patterns,
+                                          memo=self.heat_memo)
         elif self.tables is None:
             step = thermal.trapezoidal_step(
                 theta_now, self.heat_capacity(g), ctx.dt, net, heat, rate_now,
@@ -490,9 +494,11 @@ class ThermalFix(SinterFix):
         self.heat_in += thermal.trapezoid_heat(ctx.dt, ctx.phi, self.power_accepted, float(power))
         self.power_accepted = float(power)
         self.trial = None
+        self.heat_memo.clear()   # the next window starts from another state
 
     def reject(self, ctx) -> None:
         self.trial = None
+        self.heat_memo.clear()
 
     def max_window(self, ctx) -> float:
         """Eq 36 is monotone (no temperature overshoots its neighbours' or walls' range) when its

@@ -9,6 +9,7 @@ caller keeps (one per fix and system), warm-started from the caller's last solut
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,13 +91,15 @@ def zohdi_current_local(g, area, electrodes, *, closed: bool, x0=None, rtol: flo
     if n_live == 0:
         return LocalCurrent(np.zeros(g.nlocal), int(n_floating), 0, 0.0, open_circuit=True)
     free = reaches & ~pinned
-    # right-hand side -L_FP J_P: the pinned neighbours' currents through the contacts
-    pinned_slots = g.spread(J)
-    if hasattr(getattr(g, "exchange", None), "adjacency_apply"):   # one compiled pass over the contacts
-        rhs = g.fold(g.exchange.adjacency_apply(g.i, g.j, area, pinned_slots)).copy()
+    # right-hand side -L_FP J_P: the pinned neighbours' currents through the contacts; with the
+    # plugin in one compiled pass with the degrees (the operator's diagonal)
+    if hasattr(getattr(g, "exchange", None), "adjacency_degree"):
+        rhs, degree = g.exchange.adjacency_degree(g.i, g.j, area, J, g.n)
+        op = RowLaplacian(g, area, free, patterns=patterns, degree=degree)
     else:
+        pinned_slots = g.spread(J)
         rhs = row_sum(g, area * pinned_slots[g.j], area * pinned_slots[g.i])
-    op = RowLaplacian(g, area, free, patterns=patterns)
+        op = RowLaplacian(g, area, free, patterns=patterns)
     res = pcg(op, rhs, x0=x0, preconditioner=preconditioner, rtol=rtol)
     J = np.where(free, res.x, J)
     return LocalCurrent(J, int(n_floating), res.iterations, res.residual)
@@ -243,7 +246,7 @@ def heat_rate_local(g, theta, network, joule) -> np.ndarray:
 def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next, rate_now, *, phi=0.5,
                            held=(), held_temperature=0.0, rtol: float = 1e-12,
                            preconditioner: BlockPreconditioner | None = None,
-                           patterns: PatternCache | None = None, compiled: bool = True):
+                           patterns: PatternCache | None = None, compiled: bool = True, memo: dict | None = None):
     """One step of eq 36 on own rows (fixes.thermal.trapezoidal_step: the same increment form,
     so the solver's tolerance is relative to the heat moved).
 
@@ -252,6 +255,15 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
     graph's compiled CG, the new state in one call (fixes/plugin/sinter_kernels.h
     sinter_trapezoid_prepare/finish: the same operations); ``compiled=False`` runs this numpy
     form, the reference tests/test_kernels.py compares it with per atom id.
+
+    With ``memo`` (a dict the caller keeps, compiled step only) a step on the same network object
+    from bitwise the same state (theta^n, held particles and value, m C / dt, (Q + H)^n, phi,
+    rtol) as the last step remembered there reuses that step's diagonal and heat rate at theta*
+    (rate_base): only the right-hand side changes with the Joule heat, two passes over the
+    contacts and their exchanges fewer, the same bits as a fresh step; with the same Joule heat too it is that step
+    (no solve). sinter/thermal's re-solve at an accepted state with the re-solved current
+    (fixes/fix_thermal.py) is such a step. Collective: the ranks agree on the reuse (one
+    reduction).
 
     Parameters
     ----------
@@ -273,6 +285,10 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
     patterns : PatternCache, optional
     compiled : bool
         Use the compiled step when it applies (see above).
+    memo : dict, optional
+        The caller's memory of the last compiled step (see above). It keeps references to the
+        arrays passed (theta_now, rate_now, joule_next) and returned: the caller changes none
+        of them in place while it keeps the memo.
 
     Returns
     -------
@@ -295,7 +311,7 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
     kernels = getattr(g, "exchange", None)
     if compiled and preconditioner in (None, "jacobi") and hasattr(kernels, "trapezoid_prepare"):
         return _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capacity_rate, network,
-                                          joule_next, rate_now, phi, rtol)
+                                          joule_next, rate_now, phi, rtol, memo)
     op = RowLaplacian(g, phi * np.asarray(network.conductance, dtype=float), free,
                       extra=phi * network.wall_diagonal(n) + capacity_rate, patterns=patterns)
     rate_star = heat_rate_local(g, theta_star, network, joule_next)
@@ -310,17 +326,31 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
 
 
 def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capacity_rate, network, joule_next,
-                               rate_now, phi, rtol):
+                               rate_now, phi, rtol, memo=None):
     """trapezoidal_step_local in the plugin: its operator and right-hand side, the compiled
     Jacobi CG (the graph's, as fixes.distributed.pcg calls it), the new state; the same
-    operations as the numpy form (collective)."""
+    operations as the numpy form (collective). ``memo``: see trapezoidal_step_local."""
     from fixes.thermal import ThermalStep
 
     index = np.asarray(network.wall_particles, dtype=np.int64)
     t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), index.shape)
     network_args = (g.i, g.j, network.conductance, g.n, index, network.wall_conductance, t_wall, is_held)
-    w, extra, diagonal, rhs, x0, slots = kernels.trapezoid_prepare(*network_args, theta_star, capacity_rate,
-                                                                   theta_now, rate_now, joule_next, phi)
+    state = (theta_now, theta_star, is_held, capacity_rate, rate_now)
+    kept = _kept_step(g, memo, network, state, joule_next, phi, rtol)
+    if kept is not None and kept.get("step") is not None:   # the same step: its answer
+        step = kept["step"]
+        return ThermalStep(theta=step.theta.copy(), rate=step.rate.copy(), wall_power=step.wall_power.copy(),
+                           iterations=0, residual=step.residual)
+    if kept is not None:   # the same operator and theta*: only the Joule heat's part of the rhs
+        extra, diagonal, x0, base = kept["extra"], kept["diagonal"], kept["x0"], kept["base"]
+        # phi G as trapezoid_prepare forms it: not kept, it is as large as the contact list
+        w = phi * np.asarray(network.conductance, dtype=float)
+        slots = g.spread(theta_star)   # theta* per slot, as trapezoid_prepare fills it
+        # trapezoid_prepare's operations on these numbers (rate* = base + H, then the rhs)
+        rhs = np.where(is_held, 0.0, (1.0 - phi) * rate_now + phi * (base + joule_next))
+    else:
+        w, extra, diagonal, rhs, x0, slots, base = kernels.trapezoid_prepare(
+            *network_args, theta_star, capacity_rate, theta_now, rate_now, joule_next, phi)
     maxiter = max(100, 10 * int(g.allmax(float(np.count_nonzero(~is_held)))))
     x, status, iterations, residual = g.compiled_pcg(w, ~is_held, extra, diagonal, rhs, x0, rtol, maxiter)
     if status == 2:
@@ -329,7 +359,30 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
         raise RuntimeError(f"distributed CG did not reach rtol={rtol:g} in {maxiter} iterations "
                            f"(residual {residual:.3g})")
     theta, rate, walls = kernels.trapezoid_finish(*network_args, joule_next, x, slots)
-    return ThermalStep(theta=theta, rate=rate, wall_power=walls, iterations=iterations, residual=residual)
+    step = ThermalStep(theta=theta, rate=rate, wall_power=walls, iterations=iterations, residual=residual)
+    if memo is not None:   # references, not copies: the inputs are the caller's and not changed
+        memo.clear()
+        memo.update(network=weakref.ref(network), phi=phi, rtol=rtol, state=state, joule=joule_next,
+                    extra=extra, diagonal=diagonal, x0=x0, base=base, step=step)
+    return step
+
+
+def _kept_step(g, memo, network, state, joule, phi, rtol) -> dict | None:
+    """What of the step remembered in ``memo`` serves this one (collective): None (nothing),
+    the memo without its ``step`` (the same operator and state, another Joule heat), or the
+    memo (the same step). Every rank remembers the same calls, so whether to ask is the same
+    on every rank; the answer is agreed by one reduction."""
+    if not memo:
+        return None
+    same_state = (memo["network"]() is network and memo["phi"] == phi and memo["rtol"] == rtol
+                  and all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(state, memo["state"])))
+    same_joule = same_state and np.array_equal(joule, memo["joule"])
+    state_differs, joule_differs = g.allmax([float(not same_state), float(not same_joule)])
+    if state_differs > 0.0:
+        return None
+    if joule_differs > 0.0:
+        return {key: value for key, value in memo.items() if key != "step"}
+    return memo
 
 
 def nothing_to_solve(theta, rate, heat, network, held_temperature, allmax=None) -> bool:

@@ -137,3 +137,159 @@ def test_adjacency_apply_per_atom_id(bed):
     reference = row_sum(g, area * x[g.j], area * x[g.i])
     by_tag = np.argsort(g.tag[: g.nlocal])
     np.testing.assert_allclose(compiled[by_tag], reference[by_tag], rtol=1e-15, atol=0.0)
+
+
+def test_adjacency_and_degree_in_one_pass_per_atom_id(bed):
+    """Eq 42's right-hand side and the Laplacian's diagonal from one compiled pass (own values
+    spread to ghost slots inside): the two numpy sums, per atom id, the same bits."""
+    from fixes.distributed import row_sum
+
+    _, g = bed
+    rng = np.random.default_rng(13)
+    _, area = g.pair_geometry()
+    x_own = rng.uniform(-2e3, 2e3, g.nlocal)
+    adjacency, degree = g.exchange.adjacency_degree(g.i, g.j, area, x_own, g.n)
+    x = g.spread(x_own)
+    by_tag = np.argsort(g.tag[: g.nlocal])
+    np.testing.assert_array_equal(adjacency[by_tag], row_sum(g, area * x[g.j], area * x[g.i])[by_tag])
+    np.testing.assert_array_equal(degree[by_tag], row_sum(g, area)[by_tag])
+
+
+def _pairs_by_tag(g):
+    """The graph's pairs as sorted (smaller tag, larger tag) rows with their distances."""
+    ti, tj = g.tag[g.i], g.tag[g.j]
+    pairs = np.stack([np.minimum(ti, tj), np.maximum(ti, tj)], axis=1)
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return pairs[order], g.distance[order]
+
+
+def test_contact_topology_is_numbered_and_its_pairs_shared_until_it_changes():
+    """FieldComm.contacts keeps the index arrays of an unchanged topology (read-only, one number)
+    and gives new ones, with a new number, when a pair breaks; the pairs are those a numpy search
+    over the positions finds (by atom ids), and their distances follow the moved atom."""
+    from coupler.graph import build_graph
+
+    eng = Engine()
+    try:
+        for line in ["units si", "atom_style sphere", "atom_modify map array", "boundary p p p", "comm_modify vel yes",
+                     "region box block 0 0.6 0 0.6 0 0.6 units box", "create_box 1 box",
+                     f"lattice fcc {A} origin 0.25 0.25 0.25", "create_atoms 1 box",
+                     "set type 1 diameter 0.15", "set type 1 density 2000", "neighbor 0.03 bin",
+                     "pair_style granular", f"pair_coeff * * {MODEL}", "run 0"]:
+            eng.command(line)
+        first = build_graph(eng).local
+        again = build_graph(eng).local
+        ex = first.exchange
+        assert first.ncontacts > 0 and again.i is first.i and again.j is first.j
+        assert not first.i.flags.writeable and ex.topology_of(again.i) == ex.topology_of(first.i) is not None
+        # a numpy search over all image pairs of the periodic box: the same pairs (by id)
+        x, r = np.array(eng.atoms("x")), np.array(eng.atoms("radius"))
+        tags, box = np.array(eng.atoms("id")), 0.6
+        delta = x[:, None, :] - x[None, :, :]
+        delta -= box * np.round(delta / box)
+        dist = np.linalg.norm(delta, axis=2)
+        a_idx, b_idx = np.nonzero(np.triu(dist < r[:, None] + r[None, :], k=1))
+        expected = np.stack([np.minimum(tags[a_idx], tags[b_idx]), np.maximum(tags[a_idx], tags[b_idx])], axis=1)
+        expected = expected[np.lexsort((expected[:, 1], expected[:, 0]))]
+        pairs, distances = _pairs_by_tag(first)
+        np.testing.assert_array_equal(pairs, expected)
+        # move one atom a little (no pair breaks): same topology, its distances changed
+        eng.command("displace_atoms all random 0.0002 0.0002 0.0002 5 units box")
+        eng.command("run 0")
+        moved = build_graph(eng).local
+        if ex.topology_of(moved.i) is not None:   # LAMMPS kept the atom order: the same arrays
+            assert moved.i is first.i
+        assert not np.array_equal(_pairs_by_tag(moved)[1], distances)
+        # pull one atom out of contact: a new topology, new arrays
+        eng.command("group lone id 1")
+        eng.command("displace_atoms lone move 0.0 0.0 0.03 units box")
+        eng.command("run 0")
+        broken = build_graph(eng).local
+        assert broken.i is not first.i and ex.topology_of(broken.i) != ex.topology_of(first.i)
+        assert ex.topology_of(first.i) is None and len(_pairs_by_tag(broken)[0]) < len(pairs)
+    finally:
+        eng.close()
+
+
+def test_cluster_memo_by_topology_answers_as_a_fresh_search():
+    """cluster_max's memo keyed by the topology number: reused while topology, connected contacts
+    and values stay, searched again when the values or the topology change; every answer is the
+    one a search without memo gives, per atom id."""
+    from coupler.graph import build_graph
+    from fixes.distributed import cluster_max
+
+    eng = Engine()
+    try:
+        for line in ["units si", "atom_style sphere", "atom_modify map array", "boundary f p p", "comm_modify vel yes",
+                     "region box block -0.3 1.0 0 0.6 0 0.6 units box", "create_box 1 box",
+                     f"lattice fcc {A} origin 0.25 0.25 0.25",
+                     "region bed block 0 0.62 0 0.6 0 0.6 units box", "create_atoms 1 region bed",
+                     "region far block 0.70 1.0 0 0.6 0 0.6 units box", "create_atoms 1 region far",
+                     "set type 1 diameter 0.15", "set type 1 density 2000", "neighbor 0.03 bin",
+                     "pair_style granular", f"pair_coeff * * {MODEL}", "run 0"]:
+            eng.command(line)
+        g = build_graph(eng).local
+        _, area = g.pair_geometry()
+        values = np.zeros((g.nlocal, 2))
+        values[np.argmin(g.x[: g.nlocal, 0]), 0] = 1.0
+        values[np.argmax(g.x[: g.nlocal, 0]), 1] = 1.0
+        memo = {}
+        fresh = cluster_max(g, area > 0.0, values, None)
+        assert 0 < np.count_nonzero(fresh[:, 0]) < g.nlocal        # two clusters: the search matters
+        np.testing.assert_array_equal(cluster_max(g, area > 0.0, values, memo), fresh)
+        passes = g.exchange.reductions
+        np.testing.assert_array_equal(cluster_max(g, area > 0.0, values, memo), fresh)
+        assert g.exchange.reductions == passes + 1                # reused: only the agreement
+        other = values[:, ::-1].copy()
+        np.testing.assert_array_equal(cluster_max(g, area > 0.0, other, memo), cluster_max(g, area > 0.0, other))
+        # join the far block to the bed: a new topology, one cluster
+        eng.command("region gap block 0.62 0.70 0 0.6 0 0.6 units box")
+        eng.command("create_atoms 1 region gap")
+        eng.command("set type 1 diameter 0.15")
+        eng.command("set type 1 density 2000")
+        eng.command("run 0")
+        joined = build_graph(eng).local
+        _, area2 = joined.pair_geometry()
+        v2 = np.zeros((joined.nlocal, 2))
+        v2[np.argmin(joined.x[: joined.nlocal, 0]), 0] = 1.0
+        v2[np.argmax(joined.x[: joined.nlocal, 0]), 1] = 1.0
+        got = cluster_max(joined, area2 > 0.0, v2, memo)
+        np.testing.assert_array_equal(got, cluster_max(joined, area2 > 0.0, v2))
+    finally:
+        eng.close()
+
+
+def test_heat_resolve_with_another_joule_heat_reuses_the_operator_bitwise(bed):
+    """The memo of trapezoidal_step_local: a second step from the same state and network with
+    another Joule heat (sinter/thermal's re-solve at the accepted state) equals a fresh step per
+    atom id bitwise; with the same Joule heat it is the first step's answer, no CG iteration; a
+    changed state is solved afresh."""
+    _, g = bed
+    n = g.nlocal
+    rng = np.random.default_rng(17)
+    a, _ = g.pair_geometry()
+    k = np.where(g.type == 1, 100.0, 30.0)
+    net = thermal.ThermalNetwork(g.i, g.j, thermal.pair_conductance("zohdi", k[g.i], k[g.j], a, g.distance),
+                                 wall_particles=g.walls["cold"].index,
+                                 wall_conductance=np.full(len(g.walls["cold"].index), 3.0), wall_temperature=300.0)
+    theta, capacity = rng.uniform(300.0, 900.0, n), g.mass[:n] * 100.0
+    dt = 0.5 * float(np.min(capacity)) / float(np.max(net.conductance))
+    rate, joule = rng.normal(0.0, 50.0, n), rng.uniform(0.0, 200.0, n)
+    joule2 = joule * (1.0 + rng.uniform(-1e-3, 1e-3, n))
+    kw = dict(phi=0.5, held=g.walls["hot"].index, held_temperature=1000.0)
+    memo = {}
+    first = trapezoidal_step_local(g, theta, capacity, dt, net, joule, rate, memo=memo, **kw)
+    reused = trapezoidal_step_local(g, theta, capacity, dt, net, joule2, rate, memo=memo, **kw)
+    fresh = trapezoidal_step_local(g, theta, capacity, dt, net, joule2, rate, **kw)
+    by_tag = np.argsort(g.tag[:n])
+    assert not np.array_equal(reused.theta, first.theta) and reused.iterations == fresh.iterations > 0
+    for name in ("theta", "rate", "wall_power"):
+        np.testing.assert_array_equal(getattr(reused, name)[by_tag], getattr(fresh, name)[by_tag])
+    same = trapezoidal_step_local(g, theta, capacity, dt, net, joule2, rate, memo=memo, **kw)
+    assert same.iterations == 0
+    np.testing.assert_array_equal(same.theta[by_tag], fresh.theta[by_tag])
+    warmer = theta + 1.0
+    changed = trapezoidal_step_local(g, warmer, capacity, dt, net, joule2, rate, memo=memo, **kw)
+    again = trapezoidal_step_local(g, warmer, capacity, dt, net, joule2, rate, **kw)
+    assert changed.iterations > 0
+    np.testing.assert_array_equal(changed.theta[by_tag], again.theta[by_tag])

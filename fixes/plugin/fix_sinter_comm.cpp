@@ -24,7 +24,7 @@ using namespace FixConst;
 
 FixSinterComm::FixSinterComm(LAMMPS *lmp, int narg, char **arg) :
     Fix(lmp, narg, arg), vector_data(nullptr), reverse_max(0), forward_values(0), reverse_values(0),
-    exchanges(0)
+    exchanges(0), previous_nlocal(-1), slots_same(false)
 {
   if (narg != 3) error->all(FLERR, "fix SINTER/COMM: usage 'fix ID all SINTER/COMM'");
   comm_forward = 1;
@@ -101,8 +101,11 @@ long FixSinterComm::find_contacts()
       const double reach = radius[i] + radius[j];
       if (d2 >= reach * reach) continue;
       if (tag[j] == tag[i]) continue;    // an atom touching its own periodic image: no exchange
-      int partner = has_map ? atom->map(tag[j]) : j;
-      if (partner < 0) partner = j;
+      int partner = j;    // an own atom is its map's image already
+      if (has_map && j >= nlocal) {
+        partner = atom->map(tag[j]);
+        if (partner < 0) partner = j;
+      }
       contact_i.push_back(i);
       contact_j.push_back(partner);
       const double d = std::sqrt(d2);
@@ -112,6 +115,13 @@ long FixSinterComm::find_contacts()
       contact_a.push_back(std::sqrt(a2));
       contact_area.push_back(M_PI * a2);
     }
+  }
+  const int nall = atom->nlocal + atom->nghost;
+  slots_same = nlocal == previous_nlocal && previous_tag.size() == (size_t) nall
+               && std::equal(tag, tag + nall, previous_tag.begin());
+  if (!slots_same) {
+    previous_nlocal = nlocal;
+    previous_tag.assign(tag, tag + nall);
   }
   return (long) contact_i.size();
 }
@@ -211,6 +221,36 @@ extern "C" void sinter_contact_sum(long m, const int64_t *i, const int64_t *j, c
     y[i[k]] += vi[k];
     y[j[k]] += vj[k];
   }
+}
+
+/* Copy the pairs of the last sinter_contacts_find as int64 slot indices into i, j (the index
+   type of every kernel; either may be null: not copied) and their d, a, area (double, any may
+   be null). Returns the count, or -1 (no such fix). */
+extern "C" long sinter_contacts_copy64(void *handle, const char *id, int64_t *i, int64_t *j, double *d, double *a,
+                                       double *area)
+{
+  FixSinterComm *fix = comm_fix(handle, id);
+  if (!fix) return -1;
+  const size_t n = fix->contact_i.size();
+  if (i) std::copy(fix->contact_i.begin(), fix->contact_i.end(), i);
+  if (j) std::copy(fix->contact_j.begin(), fix->contact_j.end(), j);
+  if (n && d) std::memcpy(d, fix->contact_d.data(), n * sizeof(double));
+  if (n && a) std::memcpy(a, fix->contact_a.data(), n * sizeof(double));
+  if (n && area) std::memcpy(area, fix->contact_area.data(), n * sizeof(double));
+  return (long) n;
+}
+
+/* 1 if the last sinter_contacts_find kept the slots of the call before it (nlocal, every slot's
+   atom ID) and found exactly the n pairs i, j (the caller's copy of the previous call's pairs):
+   the topology did not change; else 0 (-1: no such fix). */
+extern "C" int sinter_contacts_same(void *handle, const char *id, const int64_t *i, const int64_t *j, long n)
+{
+  FixSinterComm *fix = comm_fix(handle, id);
+  if (!fix) return -1;
+  if (!fix->slots_same || (size_t) n != fix->contact_i.size()) return 0;
+  for (long k = 0; k < n; k++)
+    if (fix->contact_i[k] != i[k] || fix->contact_j[k] != j[k]) return 0;
+  return 1;
 }
 
 /* ---- the whole preconditioned CG of a distributed field solve, compiled ---------------------

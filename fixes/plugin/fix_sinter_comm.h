@@ -44,6 +44,12 @@ class FixSinterComm : public Fix {
   std::vector<int> contact_i, contact_j;
   std::vector<double> contact_d, contact_a, contact_area;
   long find_contacts();
+  // whether the last find_contacts() saw the slots of the call before (nlocal and every slot's
+  // atom ID the same): with the same pairs (sinter_contacts_same, against the caller's copy of
+  // the last pairs) the topology is unchanged and what depends on it alone can be reused
+  std::vector<tagint> previous_tag;
+  int previous_nlocal;
+  bool slots_same;
 
   // the compiled CG's preconditioner (sinter_pcg), kept so its buffers serve the next solve
   SinterPrecond::LocalPreconditioner preconditioner;

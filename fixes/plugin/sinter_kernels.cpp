@@ -73,12 +73,40 @@ extern "C" void sinter_adjacency_apply(long m, const int64_t *ci, const int64_t 
   }
 }
 
+extern "C" int sinter_adjacency_degree(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
+                                       const double *w, long nlocal, long nslots, const double *x_own,
+                                       double *adjacency, double *degree)
+{
+  FixSinterComm *fix = comm_fix(handle, id);
+  if (!fix) return -1;
+  LAMMPS *lmp = (LAMMPS *) handle;
+  // kept between calls, as in heat_rate below
+  static std::vector<double> slots, adjacency_slots, degree_slots;
+  slots.resize(nslots);
+  adjacency_slots.assign(nslots, 0.0);
+  degree_slots.assign(nslots, 0.0);
+  std::copy(x_own, x_own + nlocal, slots.begin());
+  spread(lmp, fix, slots.data());
+  for (long k = 0; k < m; k++) {    // sinter_adjacency_apply and sinter_contact_sum, in one pass
+    adjacency_slots[ci[k]] += w[k] * slots[cj[k]];
+    adjacency_slots[cj[k]] += w[k] * slots[ci[k]];
+    degree_slots[ci[k]] += w[k];
+    degree_slots[cj[k]] += w[k];
+  }
+  fold(lmp, fix, adjacency_slots.data());
+  fold(lmp, fix, degree_slots.data());
+  std::copy(adjacency_slots.begin(), adjacency_slots.begin() + nlocal, adjacency);
+  std::copy(degree_slots.begin(), degree_slots.begin() + nlocal, degree);
+  return 0;
+}
+
 // (Q + H)_i at the temperatures slots[0..nlocal) (ghost slots filled here) into out, the walls'
-// part alone into walls_out: -(L theta) + wall power + joule, in that order (heat_rate_local)
+// part alone into walls_out: -(L theta) + wall power + joule, in that order (heat_rate_local);
+// base_out (if not null) the same without the Joule heat, so that base + joule is out bitwise
 static void heat_rate(LAMMPS *lmp, FixSinterComm *fix, long m, const int64_t *ci, const int64_t *cj,
                       const double *G, long nlocal, long nslots, long nwall, const int64_t *wall_p,
                       const double *wall_g, const double *wall_t, const double *joule, double *slots,
-                      double *out, double *walls_out)
+                      double *out, double *walls_out, double *base_out = nullptr)
 {
   // kept between calls (one LAMMPS instance per process calls this, one thread): fresh buffers
   // of this size are fresh pages, whose first-touch faults cost as much as the arithmetic
@@ -93,7 +121,11 @@ static void heat_rate(LAMMPS *lmp, FixSinterComm *fix, long m, const int64_t *ci
   fold(lmp, fix, product.data());
   std::fill(walls_out, walls_out + nlocal, 0.0);
   for (long q = 0; q < nwall; q++) walls_out[wall_p[q]] += wall_g[q] * (wall_t[q] - slots[wall_p[q]]);
-  for (long s = 0; s < nlocal; s++) out[s] = -product[s] + walls_out[s] + joule[s];
+  for (long s = 0; s < nlocal; s++) {
+    const double base = -product[s] + walls_out[s];
+    if (base_out) base_out[s] = base;
+    out[s] = base + joule[s];
+  }
 }
 
 extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, const int64_t *ci,
@@ -103,7 +135,7 @@ extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, co
                                         const double *held_value, const double *capacity_rate,
                                         const double *theta_now, const double *rate_now, const double *joule,
                                         double phi, double *w, double *extra, double *diagonal, double *rhs,
-                                        double *x0, double *slots)
+                                        double *x0, double *slots, double *rate_base)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
@@ -129,7 +161,7 @@ extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, co
   // right-hand side (1 - phi) (Q + H)^n + phi (Q + H)(theta*) on free rows; the warm start is
   // the explicit increment (Q + H)^n / (m C / dt)
   heat_rate(lmp, fix, m, ci, cj, G, nlocal, nslots, nwall, wall_p, wall_g, wall_t, joule, slots,
-            rate_star.data(), walls.data());
+            rate_star.data(), walls.data(), rate_base);
   for (long s = 0; s < nlocal; s++) {
     rhs[s] = held[s] ? 0.0 : (1.0 - phi) * rate_now[s] + phi * rate_star[s];
     x0[s] = capacity_rate[s] > 0.0 ? rate_now[s] / capacity_rate[s] : 0.0;

@@ -32,6 +32,16 @@ int sinter_pair_conductance(int law, long m, const int64_t *ci, const int64_t *c
 void sinter_adjacency_apply(long m, const int64_t *ci, const int64_t *cj, const double *w, const double *x, long n,
                             double *y);
 
+/* The two per-contact sums of eq 42's system in one pass, on own rows (collective: one forward
+   exchange, two reverse): with x_own per own atom spread to the ghost slots, adjacency[s] = sum
+   over the contacts at s of w_k x_(the other end) (the right-hand side's pinned neighbours, as
+   sinter_adjacency_apply then a fold) and degree[s] = sum of w_k (the Laplacian's diagonal, as
+   sinter_contact_sum then a fold), both per own atom, summed in the same order as those. Returns
+   0, or -1 (no such fix). */
+int sinter_adjacency_degree(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
+                            const double *w, long nlocal, long nslots, const double *x_own, double *adjacency,
+                            double *degree);
+
 /* One implicit trapezoidal step (eq 36) on own rows, the increment form of
    fixes/local_solves.py trapezoidal_step_local, in two halves around the solve (the CG is the
    plugin's sinter_pcg, called by the Python side between them, so it has one owner).
@@ -41,14 +51,17 @@ void sinter_adjacency_apply(long m, const int64_t *ci, const int64_t *cj, const 
    held at held_value), capacity_rate m C / dt (W/K), theta_now (K), rate_now (W, (Q + H)^n),
    joule (W, H^{n+1}); the weight phi. Outputs: the operator's weights w = phi G (per contact),
    its added diagonal extra (phi W + m C / dt) and full diagonal, the right-hand side rhs (W, 0 on
-   held rows), the warm start x0 (K) and, per slot, theta* (K; ghost slots filled). Returns 0, or
-   -1 (no such fix). */
+   held rows), the warm start x0 (K), per slot theta* (K; ghost slots filled) and, per own atom,
+   rate_base (W): the heat rate at theta* without the Joule heat, -(L theta*) + wall power, so
+   that a step with another Joule heat H' on the same network and state has the right-hand side
+   (1 - phi) rate_now + phi (rate_base + H') on free rows, bitwise as this call would give it
+   (fixes/local_solves.py reuses the rest). Returns 0, or -1 (no such fix). */
 int sinter_trapezoid_prepare(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
                              const double *G, long nlocal, long nslots, long nwall, const int64_t *wall_p,
                              const double *wall_g, const double *wall_t, const unsigned char *held,
                              const double *held_value, const double *capacity_rate, const double *theta_now,
                              const double *rate_now, const double *joule, double phi, double *w, double *extra,
-                             double *diagonal, double *rhs, double *x0, double *slots);
+                             double *diagonal, double *rhs, double *x0, double *slots, double *rate_base);
 
 /* sinter_trapezoid_finish: theta^{n+1} = theta* + x on free rows (x the solve's increment, K),
    its heat rate (Q + H)^{n+1} (W) and wall power (W) per own atom; slots is prepare's theta*
