@@ -1227,6 +1227,9 @@ class FieldComm:
         head = [c_ptr, ctypes.c_char_p, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long, c_long, c_ptr, c_ptr, c_ptr, c_ptr]
         self._prepare.argtypes = head + [c_ptr] * 5 + [ctypes.c_double] + [c_ptr] * 7
         self._finish.argtypes = head + [c_ptr] * 6
+        self._heat_rate = lib.sinter_heat_rate
+        self._heat_rate.restype = ctypes.c_int
+        self._heat_rate.argtypes = head[:-1] + [c_ptr] * 4
 
     LAWS = ("zohdi", "radius")
 
@@ -1363,9 +1366,11 @@ class FieldComm:
             raise RuntimeError("fix SINTER/COMM is missing")
         return w, extra, diagonal, rhs, x0, slots, base
 
-    def trapezoid_finish(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, held, joule, x, slots):
+    def trapezoid_finish(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, held, joule, x, slots,
+                         with_rate: bool = True):
         """The second half: theta^{n+1} = theta* + x on free rows, its heat rate and wall power
-        (compiled, collective).
+        (compiled, collective; ``with_rate`` False: theta^{n+1} only, rate and wall power None,
+        no exchange).
 
         Parameters
         ----------
@@ -1385,11 +1390,36 @@ class FieldComm:
         """
         args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, held)
         joule, x = np.ascontiguousarray(joule, dtype=float), np.ascontiguousarray(x, dtype=float)
-        theta, rate, walls = np.empty(len(x)), np.empty(len(x)), np.empty(len(x))
+        theta = np.empty(len(x))
+        rate, walls = (np.empty(len(x)), np.empty(len(x))) if with_rate else (None, None)
         if self._finish(*args[:-1], joule.ctypes.data, x.ctypes.data, self._checked(slots).ctypes.data,
-                        theta.ctypes.data, rate.ctypes.data, walls.ctypes.data) != 0:
+                        theta.ctypes.data, *((rate.ctypes.data, walls.ctypes.data) if with_rate else (None, None))) != 0:
             raise RuntimeError("fix SINTER/COMM is missing")
         return theta, rate, walls
+
+    def heat_rate(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, joule, theta):
+        """(Q + H) per own atom at the own temperatures theta and its walls' part (compiled,
+        collective; the operations of :meth:`trapezoid_finish`'s rate).
+
+        Parameters
+        ----------
+        i, j, G, nslots, wall_p, wall_g, wall_t
+            As :meth:`trapezoid_prepare`.
+        joule, theta : ndarray, shape (nlocal,)
+            W, K.
+
+        Returns
+        -------
+        rate, wall_power : ndarray, shape (nlocal,)
+            W, W.
+        """
+        args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, np.zeros(0, dtype=bool))
+        joule, theta = np.ascontiguousarray(joule, dtype=float), np.ascontiguousarray(theta, dtype=float)
+        rate, walls = np.empty(len(theta)), np.empty(len(theta))
+        head = args[:6] + [len(theta)] + args[7:12]
+        if self._heat_rate(*head, joule.ctypes.data, theta.ctypes.data, rate.ctypes.data, walls.ctypes.data) != 0:
+            raise RuntimeError("fix SINTER/COMM is missing")
+        return rate, walls
 
 
 def _moved_rows(comm, sent_tags: np.ndarray, wanted_tags: np.ndarray, sent_arrays: list) -> tuple[list, np.ndarray]:

@@ -41,7 +41,7 @@ from fixes.base import SinterFix
 from fixes.distributed import PRECONDITIONERS, row_sum
 from fixes.geometry import wall_contact_area
 from fixes.linalg import PatternCache, SolverSettings
-from fixes.local_solves import nothing_to_solve, trapezoidal_step_local
+from fixes.local_solves import heat_rate_at, nothing_to_solve, trapezoidal_step_local
 
 
 @dataclass
@@ -396,10 +396,11 @@ class ThermalFix(SinterFix):
         """Eq 36 on own rows (solver cg, constant C, k); else the global view on every rank."""
         return self.tables is None and self.solver_method == "cg"
 
-    def _step(self, ctx, graph) -> None:
+    def _step(self, ctx, graph, rate: bool = False) -> None:
         """theta^{L+1} by eq 36 at the positions r^{L+1,K} of ``graph`` with the Joule heat the
         d_joule field holds now; written to d_temperature, kept as the trial. Distributed: on
-        this rank's own rows (graph.local); else on the global view."""
+        this rank's own rows (graph.local), its (Q+H)^{L+1} left to the accept unless ``rate``
+        (a trial's rate is wanted only if it is accepted as it is); else on the global view."""
         eng, local = ctx.engine, self.distributed
         g = graph.local if local else graph
         own = g.own
@@ -423,7 +424,7 @@ class ThermalFix(SinterFix):
             step = trapezoidal_step_local(g, theta_now, self.heat_capacity(g)[own], ctx.dt, net, heat, rate_now,
                                           phi=ctx.phi, held=held, held_temperature=held_t,
                                           preconditioner=self.preconditioner, patterns=self.patterns,
-                                          memo=self.heat_memo)
+                                          memo=self.heat_memo, rate=rate)
         elif self.tables is None:
             step = thermal.trapezoidal_step(
                 theta_now, self.heat_capacity(g), ctx.dt, net, heat, rate_now,
@@ -480,8 +481,10 @@ class ThermalFix(SinterFix):
         eng = ctx.engine
         heat = _own_joule(eng, g)
         if g.allmax(float(not np.array_equal(heat, self.trial[3]))) > 0.0:
-            self._step(ctx, ctx.graph)   # ``current accepted``: see accept()
-        tags, _, rate, _ = self.trial
+            self._step(ctx, ctx.graph, rate=True)   # ``current accepted``: see accept()
+        tags, theta_trial, rate, heat_trial = self.trial
+        if rate is None:   # the trial's (Q+H)^{L+1}, left out by its step (the same bits)
+            rate, _ = heat_rate_at(g, self.network(g)[0], theta_trial, heat_trial)
         theta = np.array(eng.field("temperature"))   # the stagger may have relaxed the iterate
         # this rank's rows only (no gather: nothing proportional to the atom count per window)
         self.theta_accepted[tags], self.rate_accepted[tags] = theta, rate

@@ -19,7 +19,7 @@ from fixes.electric import _pinned_values
 from fixes.linalg import PatternCache
 
 __all__ = ["nothing_to_solve", "LocalCurrent", "zohdi_current_local", "LocalKirchhoff", "kirchhoff_current_local",
-           "laplacian_local", "heat_rate_local", "trapezoidal_step_local"]
+           "laplacian_local", "heat_rate_local", "heat_rate_at", "trapezoidal_step_local"]
 
 
 @dataclass(frozen=True)
@@ -246,7 +246,8 @@ def heat_rate_local(g, theta, network, joule) -> np.ndarray:
 def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next, rate_now, *, phi=0.5,
                            held=(), held_temperature=0.0, rtol: float = 1e-12,
                            preconditioner: BlockPreconditioner | None = None,
-                           patterns: PatternCache | None = None, compiled: bool = True, memo: dict | None = None):
+                           patterns: PatternCache | None = None, compiled: bool = True, memo: dict | None = None,
+                           rate: bool = True):
     """One step of eq 36 on own rows (fixes.thermal.trapezoidal_step: the same increment form,
     so the solver's tolerance is relative to the heat moved).
 
@@ -289,6 +290,10 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
         The caller's memory of the last compiled step (see above). It keeps references to the
         arrays passed (theta_now, rate_now, joule_next) and returned: the caller changes none
         of them in place while it keeps the memo.
+    rate : bool
+        False: the compiled step leaves out (Q + H)^{n+1} and the wall power (``rate`` and
+        ``wall_power`` None; a pass over the contacts and two exchanges fewer): for a trial whose
+        rate may never be wanted (:func:`heat_rate_at` gives it, bitwise the same).
 
     Returns
     -------
@@ -311,7 +316,7 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
     kernels = getattr(g, "exchange", None)
     if compiled and preconditioner in (None, "jacobi") and hasattr(kernels, "trapezoid_prepare"):
         return _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capacity_rate, network,
-                                          joule_next, rate_now, phi, rtol, memo)
+                                          joule_next, rate_now, phi, rtol, memo, rate)
     op = RowLaplacian(g, phi * np.asarray(network.conductance, dtype=float), free,
                       extra=phi * network.wall_diagonal(n) + capacity_rate, patterns=patterns)
     rate_star = heat_rate_local(g, theta_star, network, joule_next)
@@ -326,7 +331,7 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
 
 
 def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capacity_rate, network, joule_next,
-                               rate_now, phi, rtol, memo=None):
+                               rate_now, phi, rtol, memo=None, with_rate=True):
     """trapezoidal_step_local in the plugin: its operator and right-hand side, the compiled
     Jacobi CG (the graph's, as fixes.distributed.pcg calls it), the new state; the same
     operations as the numpy form (collective). ``memo``: see trapezoidal_step_local."""
@@ -339,8 +344,11 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     kept = _kept_step(g, memo, network, state, joule_next, phi, rtol)
     if kept is not None and kept.get("step") is not None:   # the same step: its answer
         step = kept["step"]
-        return ThermalStep(theta=step.theta.copy(), rate=step.rate.copy(), wall_power=step.wall_power.copy(),
-                           iterations=0, residual=step.residual)
+        rate, walls = step.rate, step.wall_power
+        if with_rate and rate is None:
+            rate, walls = heat_rate_at(g, network, step.theta, joule_next)
+        return ThermalStep(theta=step.theta.copy(), rate=None if rate is None else rate.copy(),
+                           wall_power=None if walls is None else walls.copy(), iterations=0, residual=step.residual)
     if kept is not None:   # the same operator and theta*: only the Joule heat's part of the rhs
         extra, diagonal, x0, base = kept["extra"], kept["diagonal"], kept["x0"], kept["base"]
         # phi G as trapezoid_prepare forms it: not kept, it is as large as the contact list
@@ -358,7 +366,7 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     if status == 1:
         raise RuntimeError(f"distributed CG did not reach rtol={rtol:g} in {maxiter} iterations "
                            f"(residual {residual:.3g})")
-    theta, rate, walls = kernels.trapezoid_finish(*network_args, joule_next, x, slots)
+    theta, rate, walls = kernels.trapezoid_finish(*network_args, joule_next, x, slots, with_rate=with_rate)
     step = ThermalStep(theta=theta, rate=rate, wall_power=walls, iterations=iterations, residual=residual)
     if memo is not None:   # references, not copies: the inputs are the caller's and not changed
         memo.clear()
@@ -383,6 +391,30 @@ def _kept_step(g, memo, network, state, joule, phi, rtol) -> dict | None:
     if joule_differs > 0.0:
         return {key: value for key, value in memo.items() if key != "step"}
     return memo
+
+
+def heat_rate_at(g, network, theta, joule):
+    """(Q + H)_i (W, eq 31) and the walls' part (W) on own rows at the own temperatures theta:
+    compiled when the plugin is at hand (the operations of the heat step's own rate, so bitwise
+    the rate a step with ``rate=True`` returns), else :func:`heat_rate_local` (collective).
+
+    Parameters
+    ----------
+    g : LocalGraph
+    network : fixes.thermal.ThermalNetwork
+    theta, joule : ndarray, shape (nlocal,)
+        K, W.
+
+    Returns
+    -------
+    rate, wall_power : ndarray, shape (nlocal,)
+    """
+    kernels = getattr(g, "exchange", None)
+    if not hasattr(kernels, "heat_rate"):
+        return heat_rate_local(g, theta, network, joule), network.wall_power(theta)
+    index = np.asarray(network.wall_particles, dtype=np.int64)
+    t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), index.shape)
+    return kernels.heat_rate(g.i, g.j, network.conductance, g.n, index, network.wall_conductance, t_wall, joule, theta)
 
 
 def nothing_to_solve(theta, rate, heat, network, held_temperature, allmax=None) -> bool:

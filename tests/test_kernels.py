@@ -293,3 +293,36 @@ def test_heat_resolve_with_another_joule_heat_reuses_the_operator_bitwise(bed):
     again = trapezoidal_step_local(g, warmer, capacity, dt, net, joule2, rate, **kw)
     assert changed.iterations > 0
     np.testing.assert_array_equal(changed.theta[by_tag], again.theta[by_tag])
+
+
+def test_heat_step_without_its_rate_and_the_rate_later_are_bitwise_the_full_step(bed):
+    """A trial step with ``rate=False`` (sinter/thermal's, whose rate is wanted only if it is
+    accepted as it is) gives the full step's temperatures, and heat_rate_at gives its heat rate
+    and wall power afterwards, per atom id bitwise; the compiled rate equals the numpy form's
+    (fixes/local_solves.py heat_rate_local) to the rates' round-off."""
+    from fixes.local_solves import heat_rate_at, heat_rate_local
+
+    _, g = bed
+    n = g.nlocal
+    rng = np.random.default_rng(19)
+    a, _ = g.pair_geometry()
+    k = np.where(g.type == 1, 100.0, 30.0)
+    cold = g.walls["cold"].index
+    net = thermal.ThermalNetwork(g.i, g.j, thermal.pair_conductance("zohdi", k[g.i], k[g.j], a, g.distance),
+                                 wall_particles=cold, wall_conductance=rng.uniform(1.0, 5.0, len(cold)),
+                                 wall_temperature=rng.uniform(250.0, 350.0, len(cold)))
+    theta, capacity = rng.uniform(300.0, 900.0, n), g.mass[:n] * 100.0
+    dt = 0.5 * float(np.min(capacity)) / float(np.max(net.conductance))
+    rate, joule = rng.normal(0.0, 50.0, n), rng.uniform(0.0, 200.0, n)
+    kw = dict(phi=0.5, held=g.walls["hot"].index, held_temperature=1000.0)
+    full = trapezoidal_step_local(g, theta, capacity, dt, net, joule, rate, **kw)
+    trial = trapezoidal_step_local(g, theta, capacity, dt, net, joule, rate, rate=False, **kw)
+    assert trial.rate is None and trial.wall_power is None
+    later, walls = heat_rate_at(g, net, trial.theta, joule)
+    by_tag = np.argsort(g.tag[:n])
+    np.testing.assert_array_equal(trial.theta[by_tag], full.theta[by_tag])
+    np.testing.assert_array_equal(later[by_tag], full.rate[by_tag])
+    np.testing.assert_array_equal(walls[by_tag], full.wall_power[by_tag])
+    assert np.count_nonzero(walls) > 0
+    reference = heat_rate_local(g, trial.theta, net, joule)
+    np.testing.assert_allclose(later[by_tag], reference[by_tag], rtol=0.0, atol=1e-9 * np.max(np.abs(reference)))

@@ -182,7 +182,23 @@ extern "C" int sinter_trapezoid_finish(void *handle, const char *id, long m, con
     theta_next[s] = held[s] ? slots[s] : slots[s] + x[s];
     slots[s] = theta_next[s];
   }
-  heat_rate((LAMMPS *) handle, fix, m, ci, cj, G, nlocal, nslots, nwall, wall_p, wall_g, wall_t, joule, slots,
-            rate_next, wall_power);
+  if (rate_next)
+    heat_rate((LAMMPS *) handle, fix, m, ci, cj, G, nlocal, nslots, nwall, wall_p, wall_g, wall_t, joule, slots,
+              rate_next, wall_power);
+  return 0;
+}
+
+extern "C" int sinter_heat_rate(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
+                                const double *G, long nlocal, long nslots, long nwall, const int64_t *wall_p,
+                                const double *wall_g, const double *wall_t, const double *joule,
+                                const double *theta, double *rate, double *wall_power)
+{
+  FixSinterComm *fix = comm_fix(handle, id);
+  if (!fix) return -1;
+  static std::vector<double> slots;    // kept between calls, as in heat_rate
+  slots.resize(nslots);
+  std::copy(theta, theta + nlocal, slots.begin());
+  heat_rate((LAMMPS *) handle, fix, m, ci, cj, G, nlocal, nslots, nwall, wall_p, wall_g, wall_t, joule, slots.data(),
+            rate, wall_power);
   return 0;
 }

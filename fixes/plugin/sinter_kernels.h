@@ -64,13 +64,22 @@ int sinter_trapezoid_prepare(void *handle, const char *id, long m, const int64_t
                              double *diagonal, double *rhs, double *x0, double *slots, double *rate_base);
 
 /* sinter_trapezoid_finish: theta^{n+1} = theta* + x on free rows (x the solve's increment, K),
-   its heat rate (Q + H)^{n+1} (W) and wall power (W) per own atom; slots is prepare's theta*
-   (overwritten). Returns 0, or -1 (no such fix). */
+   its heat rate (Q + H)^{n+1} (W) and wall power (W) per own atom unless rate_next is null
+   (then only theta^{n+1}; sinter_heat_rate gives the rest when it is wanted, bitwise the same);
+   slots is prepare's theta* (overwritten). Returns 0, or -1 (no such fix). */
 int sinter_trapezoid_finish(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
                             const double *G, long nlocal, long nslots, long nwall, const int64_t *wall_p,
                             const double *wall_g, const double *wall_t, const unsigned char *held,
                             const double *joule, const double *x, double *slots, double *theta_next,
                             double *rate_next, double *wall_power);
+
+/* (Q + H)_i = -(L theta)_i + wall power_i + joule_i (W) and the wall power alone (W) per own atom
+   at the own temperatures theta (K; ghost values by a forward exchange), the operations and
+   order of sinter_trapezoid_finish's rate (collective). Returns 0, or -1 (no such fix). */
+int sinter_heat_rate(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj, const double *G,
+                     long nlocal, long nslots, long nwall, const int64_t *wall_p, const double *wall_g,
+                     const double *wall_t, const double *joule, const double *theta, double *rate,
+                     double *wall_power);
 }
 
 #endif
