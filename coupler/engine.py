@@ -903,6 +903,19 @@ class Engine:
             self._field_comm.reduced_values = 0    # doubles reduced
         return self._field_comm
 
+    def neighbor_state(self) -> int | None:
+        """This rank's neighbour-state fingerprint (FieldComm.neighbor_state), or None when the
+        plugin's field communication is not set up or the pair style has no list of its own.
+        Two passes started from the same restored checkpoint, with equal fingerprints and equal
+        inputs from the sinter fixes, evolve bitwise alike (coupler/coupling/loop.py).
+
+        Returns
+        -------
+        int or None
+        """
+        comm = getattr(self, "_field_comm", None)
+        return None if comm is None else comm.neighbor_state()
+
     # ---- fix external ---------------------------------------------------------------
     def set_external_callback(self, fix_id: str, callback) -> None:
         """``callback(ntimestep, nlocal, tag, x, fext)``: called every step of ``fix ID
@@ -961,7 +974,24 @@ class FieldComm:
         self._apply.restype = self._sum.restype = None
         self._apply.argtypes = self._sum.argtypes = ([ctypes.c_long] + [ctypes.c_void_p] * 4
                                                      + [ctypes.c_long, ctypes.c_void_p])
+        self._neighbor_state = lib.sinter_neighbor_state
+        self._neighbor_state.restype = ctypes.c_int
+        self._neighbor_state.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
         self._bind_kernels(lib)
+
+    def neighbor_state(self) -> int | None:
+        """A 64-bit fingerprint of this rank's neighbour state: the pair style's list, the
+        positions of the last build, the atom and ghost order, the build and sort schedule
+        (fixes/plugin/sinter_neighbor_state.cpp). None without a pair style's own list.
+
+        Returns
+        -------
+        int or None
+        """
+        out = np.zeros(1, dtype=np.uint64)
+        if self._neighbor_state(self._handle, out.ctypes.data) != 0:
+            return None
+        return int(out[0])
 
     @staticmethod
     def _checked(values: np.ndarray) -> np.ndarray:

@@ -35,9 +35,10 @@ STATE_SUFFIX = ".sinter"
 META_KEY = "__meta__"
 # the stagger's own scalars a resumed run continues with
 STAGGER_KEYS = ("dt", "coupling_steps", "iterations", "rejections", "lammps_steps", "current_ready",
-                "started", "next_checkpoint", "lammps_passes", "inferred_iterations", "coupled_steps_accepted")
+                "started", "next_checkpoint", "lammps_passes", "inferred_iterations", "coupled_steps_accepted",
+                "cycle_iterations")
 #: counters added later: a checkpoint written before them resumes them from 0
-STAGGER_KEYS_OPTIONAL = ("lammps_passes", "inferred_iterations", "coupled_steps_accepted")
+STAGGER_KEYS_OPTIONAL = ("lammps_passes", "inferred_iterations", "coupled_steps_accepted", "cycle_iterations")
 
 
 class CheckpointError(Exception):

@@ -79,9 +79,9 @@ class Stagger(LammpsView):
         self.wall_ids: list[str] = []
         self.timings: dict[str, float] = {}
         self.coupling_steps = self.iterations = self.rejections = 0
-        # LAMMPS steps and passes in windows, iterations inferred (exact_repeat), accepted steps, wall time
+        # LAMMPS steps and passes in windows, iterations inferred (exact_repeat; 2-cycle tails), accepted steps
         self.lammps_steps = self.lammps_passes = self.inferred_iterations = self.coupled_steps_accepted = 0
-        self.coupled_seconds = 0.0
+        self.cycle_iterations, self.coupled_seconds = 0, 0.0
         self.dt: float | None = None
         self.current_ready = False
         self.window_start_time = 0.0
@@ -497,8 +497,8 @@ class Stagger(LammpsView):
         summary["rejections"] = self.rejections
         summary["lammps_steps"] = self.engine.step
         summary.update(lammps_steps_run=self.lammps_steps, lammps_passes=self.lammps_passes,
-                       inferred_iterations=self.inferred_iterations, coupled_steps_accepted=self.coupled_steps_accepted,
-                       coupled_run_seconds=round(self.coupled_seconds, 6))
+                       inferred_iterations=self.inferred_iterations, cycle_inferred_iterations=self.cycle_iterations,
+                       coupled_steps_accepted=self.coupled_steps_accepted, coupled_run_seconds=round(self.coupled_seconds, 6))
         if self.replays:
             summary["replayed_windows"] = self.replays
             summary["replay_max_deviation"] = self.replay_deviation

@@ -1,5 +1,7 @@
 """``sinter/stagger exact_repeat yes`` (the default): an iteration whose pass would repeat the one
-before is inferred, not run (coupler/coupling/loop.py).
+before is inferred, not run, and so is the rest of a window whose iterations alternate bitwise
+between two states (an exact 2-cycle that never reaches TOL: rejected at K_d all the same;
+coupler/coupling/loop.py).
 
 The reduced default scene (60 spheres, short phases, compacted to 70% so that no bond rupture
 turns the round-off of a re-run into a different trajectory) runs twice, with the shortcut and
@@ -64,7 +66,12 @@ def test_inferred_iterations_change_nothing(runs):
     assert s_yes["stagger"]["exact_repeat"] is True and s_no["stagger"]["exact_repeat"] is False
     # the shortcut was taken, and only with it
     inferred = [r for r in rows_yes if r["inferred"] == "1"]
-    assert len(inferred) == s_yes["inferred_iterations"] > 0
+    # the tail of a rejected window caught in an exact 2-cycle was inferred too (this scene's one
+    # rejection: iterations 7-10 repeat 5 and 6), and the rejection happened all the same
+    cycles = s_yes["cycle_inferred_iterations"]
+    assert cycles > 0 and s_no["cycle_inferred_iterations"] == 0
+    assert s_yes["rejections"] == s_no["rejections"] >= 1 and s_yes["iterations"] == s_no["iterations"]
+    assert len(inferred) == s_yes["inferred_iterations"] - cycles > 0
     assert s_no["inferred_iterations"] == 0 and all(r["inferred"] == "0" for r in rows_no)
     assert s_yes["lammps_passes"] == s_no["lammps_passes"] - s_yes["inferred_iterations"]
     assert s_no["lammps_passes"] == s_no["iterations"]   # every iteration ran its pass

@@ -16,6 +16,10 @@ sec. 6) with a window of n >= 1 LAMMPS mechanics steps (docs/design.md decision 
         reproduce iteration K-1 bitwise, so w = 0 for every measure, Z_K = 0, accepted at K
         with the paper's Lambda_K (coupling.csv ``inferred`` 1, summary.json
         ``inferred_iterations``); else the fields are updated again at the same positions
+        if K >= 4 and the window is caught in an exact 2-cycle (pass K would start as pass K-2
+        did: the same inputs and LAMMPS neighbour state, ``_cycle_tail``): iterations K..K_d
+        repeat K-2 and K-1 in turn, their w are known, none reaches TOL, so the window is
+        rejected at K_d without running them (summary.json ``cycle_inferred_iterations``)
         graph of contacts at r^{L+1,K}
         fixes.after_mechanics    -- current (if inside the iteration), heat -> theta^{L+1,K}
         acceleration of the converged fields (K > 1)
@@ -167,6 +171,10 @@ class WindowLoop:
             mech_inputs = None
             passes = inferred = 0   # LAMMPS passes run, iterations inferred (this attempt)
             ahead = None   # iteration K+1's context and mechanics inputs, prepared at the end of K
+            # iterations of this attempt by K, for the 2-cycle inference (_cycle_tail): their
+            # mechanics inputs, neighbour-state fingerprint after the pass, iterates and w
+            history = {} if self._cycles_inferable() else None
+            natoms = eng.natoms
             for k in range(1, s.iterations + 1):
                 if ahead is None:
                     ctx = host.context(window, k)
@@ -196,6 +204,21 @@ class WindowLoop:
                     lam = controller.factor(measures, errors, k)
                     outcome = "accept"
                     break
+                if not repeat and history is not None and k >= 4 and eng.natoms == natoms:
+                    tail = self._cycle_tail(k, inputs_now, history, measures, rows, controller, window,
+                                            violations)
+                    if tail is not None:
+                        # iterations K..k_end provably repeat iterations K-2 and K-1 in turn, none
+                        # reaches TOL: rejected at k_end as the paper's loop rejects it, with the
+                        # iterate of k_end as LAMMPS's state (it holds iteration K-1's, the same)
+                        k_end, errors, lam = tail
+                        skipped = k_end - k + 1
+                        k = k_end
+                        host.iterations += skipped
+                        host.inferred_iterations += skipped
+                        host.cycle_iterations += skipped
+                        outcome = "reject"
+                        break
                 if not repeat:
                     if k > 1:   # back to t; the fields keep their latest iterate
                         t0 = time.perf_counter()
@@ -203,6 +226,7 @@ class WindowLoop:
                         host.add_time("checkpoint", time.perf_counter() - t0)
                     self._mechanics(cp, window, nsub, h)
                     passes += 1
+                    fingerprint = eng.neighbor_state() if history is not None else None
                 mech_inputs = inputs_now
                 graph = None   # the previous iterate's graph is released before the new one is read
                 graph = ctx.build_graph()
@@ -223,6 +247,9 @@ class WindowLoop:
                 if k == 1:
                     for m in measures:
                         m.first = errors[m.name]
+                if history is not None:
+                    history[k] = (inputs_now, fingerprint, [a.copy() for a in iterates], errors)
+                    history.pop(k - 3, None)   # the 2-cycle test looks back three iterations
                 if not s.implicit:
                     outcome, lam = "accept", 1.0
                     break
@@ -268,6 +295,65 @@ class WindowLoop:
                 host.fail(outcome, errors, window, cp)
             window = controller.after_reject(window, lam, outcome)
             host.dt = window
+
+    def _cycles_inferable(self) -> bool:
+        """Whether this run's windows may infer the tail of an exact 2-cycle (``_cycle_tail``):
+        ``exact_repeat``, Algorithm 1's iteration (implicit), iterations inferable as for a repeat
+        (``_inferable``), and a neighbour-state fingerprint from the plugin."""
+        s = self.host.settings
+        return (s.exact_repeat and s.implicit and self._inferable()
+                and self.host.engine.neighbor_state() is not None)
+
+    def _cycle_tail(self, k: int, inputs_now, history: dict, measures, rows, controller, window,
+                    violations: dict):
+        """The rest of a window caught in an exact 2-cycle, without running it, or None.
+
+        Pass K starts from the checkpoint as pass K-2 did, with the same mechanics inputs, and
+        LAMMPS's neighbour state after pass K-1 (fingerprint: list, build positions, atom order,
+        schedule) is that after pass K-3, which pass K-2 started from. A pass is a deterministic
+        function of these (its dynamic start state is the restored checkpoint), so pass K repeats
+        pass K-2 bitwise, pass K+1 pass K-1, and so on; every fix's field update depends on the
+        positions and the window's start only (``_inferable``), so iterate K equals iterate K-2,
+        K+1 equals K-1, ... Then w_K is iterate K-2 measured against iterate K-1 (computed here
+        from the kept iterates) and w_J = w_{J-2} for J > K. The loop's own tests are replayed on
+        these w (Z_J <= 1 accepts, ``early_reject``'s rate test, K_d rejects): when it would reject
+        at k_end with LAMMPS holding the end state of a pass that equals pass K-1 (k_end - K odd),
+        the window is settled without a pass: the paper's rejection, the same w, Lambda and final
+        state. If it would accept (the state there is not held) or the parity differs (pass K is
+        run, and the test repeats at K+1), None.
+
+        Returns
+        -------
+        (int, dict, float) or None
+            k_end, w by measure at k_end, Lambda_{k_end}.
+        """
+        if not all(j in history for j in (k - 1, k - 2, k - 3)):
+            return None
+        comm = self.host.comm
+        same_state = history[k - 1][1] == history[k - 3][1]
+        if comm.Get_size() > 1:
+            same_state = bool(comm.allreduce(same_state, op=MPI.LAND))
+        if not same_state or not self._same_everywhere(inputs_now, history[k - 2][0]):
+            return None
+        # w_K: iterate K (= K-2) against iterate K-1 (the measures' prev), one reduction
+        totals = rows.sums([part for m, old in zip(measures, history[k - 2][2]) for part in m.sums(old)])
+        at_k = {m.name: ratio(totals[2 * n], totals[2 * n + 1]) for n, m in enumerate(measures)}
+        before = history[k - 1][3]
+        seen = dict(violations)
+        for j in range(k, self.host.settings.iterations + 1):
+            errors = at_k if (j - k) % 2 == 0 else before
+            z = max(errors[m.name] / m.tol for m in measures)
+            lam = controller.factor(measures, errors, j)
+            if z <= 1.0:
+                return None   # it would accept at j: that iterate's state is not held
+            seen[j] = z
+            if (controller.hopeless(z, seen.get(j - 2) if j - 2 >= 2 else None, j)
+                    and not controller.at_floor(window)):
+                break
+        if (j - k) % 2 == 0:
+            return None   # the end state is pass K's: run it, and the test holds again at K+1
+        violations.update(seen)
+        return j, errors, lam
 
     def _mechanics(self, cp, window: float, nsub: int, h: float) -> None:
         """n LAMMPS steps of h: positions r^{L+1,K}."""

@@ -47,8 +47,10 @@ class StaggerSettings:
                   at the two-step rate it shows (coupler/coupling/controller.py)
     exact_repeat  yes (default) | no: when what the mechanics reads (stiffness factors, bond set)
                   is bitwise the same after iteration K as in pass K, iteration K+1 would repeat
-                  pass K exactly: it is not run but inferred (coupler/coupling/loop.py); no runs
-                  every pass of Algorithm 1
+                  pass K exactly: it is not run but inferred (coupler/coupling/loop.py); so is
+                  the rest of a window whose iterations alternate bitwise between two states
+                  without reaching TOL (rejected at K_d as without it); no runs every pass of
+                  Algorithm 1
     tol           TOL of every converged field (paper: 5e-4); ``tol_NAME`` sets one: ``tol_r``
                   positions, ``tol_theta`` temperatures, ``tol_NAME`` a field a fix converges
     iterations    K_d, target iterations per window (paper: 10)
