@@ -743,7 +743,13 @@ class Engine:
         return ids + [fid for fid in self._plugin_walls if self._lmp.has_id("fix", fid)]
 
     def _contact_state(self, action: str) -> None:
-        for fix_id in self._contact_state_fixes():
+        ids = self._contact_state_fixes()
+        comm = getattr(self, "_field_comm", None)
+        if comm is not None and ids:
+            # the plugin loaded: its fixes' own fix_modify code, without a command per fix
+            comm.contact_state(action, ids)
+            return
+        for fix_id in ids:
             self.command(f"fix_modify {fix_id} checkpoint {action}")
 
     def restore(self, cp: Checkpoint, fields: bool = True) -> None:
@@ -977,7 +983,26 @@ class FieldComm:
         self._neighbor_state = lib.sinter_neighbor_state
         self._neighbor_state.restype = ctypes.c_int
         self._neighbor_state.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self._contact_state = lib.sinter_contact_state
+        self._contact_state.restype = ctypes.c_int
+        self._contact_state.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.POINTER(ctypes.c_char_p)]
         self._bind_kernels(lib)
+
+    def contact_state(self, action: str, fix_ids) -> None:
+        """``fix_modify ID checkpoint save|restore`` of the plugin fixes ``fix_ids``, called
+        directly (fixes/plugin/sinter_stagger_state.cpp). Collective only as the fixes are.
+
+        Parameters
+        ----------
+        action : str
+            save | restore.
+        fix_ids : sequence of str
+        """
+        import ctypes
+
+        ids = (ctypes.c_char_p * len(fix_ids))(*(f.encode() for f in fix_ids))
+        if self._contact_state(self._handle, {"save": 0, "restore": 1}[action], len(fix_ids), ids) != 0:
+            raise RuntimeError(f"contact state {action}: a fix of {list(fix_ids)} is missing or refused")
 
     def neighbor_state(self) -> int | None:
         """A 64-bit fingerprint of this rank's neighbour state: the pair style's list, the

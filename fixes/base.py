@@ -32,11 +32,18 @@ gets a :class:`coupler.api.Context`:
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 from coupler import api
 from coupler.errors import ScriptError, Where
 from coupler.keywords import Keywords
+
+
+@functools.lru_cache(maxsize=None)
+def _param_names(params_class) -> frozenset:
+    """The field names of a Params dataclass."""
+    return frozenset(f.name for f in dataclasses.fields(params_class))
 
 
 @dataclass
@@ -116,9 +123,10 @@ class SinterFix:
         self.init()
 
     def __getattr__(self, name: str):
-        # only reached when normal look-up fails: a parameter of self.params
+        # only reached when normal look-up fails: a parameter of self.params (the names of a
+        # Params class looked up once: the stagger's hooks read parameters ~30 times a window)
         params = self.__dict__.get("params")
-        if params is not None and name in {f.name for f in dataclasses.fields(params)}:
+        if params is not None and name in _param_names(type(params)):
             return getattr(params, name)
         raise AttributeError(f"{type(self).__name__} has no attribute {name!r}")
 

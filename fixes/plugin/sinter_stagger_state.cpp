@@ -1,5 +1,12 @@
-/* A fingerprint of LAMMPS's neighbour state on this rank, for the stagger's cycle inference
-   (coupler/coupling/loop.py, ``exact_repeat``).
+/* What the stagger (coupler/coupling/loop.py) asks of LAMMPS's state between passes, without a
+   LAMMPS command: the plugin fixes' contact state saved or restored at a window's checkpoint, and
+   a fingerprint of the neighbour state for the cycle inference (``exact_repeat``).
+
+   Contact state: ``fix_modify ID checkpoint save|restore`` of each fix named (the plugin's walls
+   and contact history, their own modify_param), called directly: the same code, without the
+   command's parsing and LAMMPS's input machinery (two commands per wall and window otherwise).
+
+   Fingerprint:
 
    A LAMMPS pass started from a restored checkpoint is a deterministic function of the restored
    dynamic state (x, v, omega, f, torque, contact history: what coupler/engine.py restore()
@@ -14,14 +21,17 @@
    collision (unequal states, equal hashes) has probability ~2^-64 per comparison. */
 
 #include "atom.h"
+#include "fix.h"
 #include "force.h"
 #include "lammps.h"
 #include "neigh_list.h"
 #include "neighbor.h"
+#include "modify.h"
 #include "pair.h"
 
 #include <cstdint>
 #include <cstring>
+#include <vector>
 
 using namespace LAMMPS_NS;
 
@@ -72,5 +82,27 @@ extern "C" int sinter_neighbor_state(void *handle, uint64_t *out)
     f.bytes(list->firstneigh[i], sizeof(int) * (size_t) n);
   }
   *out = f.h;
+  return 0;
+}
+
+/* fix_modify ID checkpoint save (what = 0) or restore (1) of each of the n fixes ids. Returns 0,
+   -1 if a fix is missing or refuses (nothing is left half done: every fix is looked up first). */
+extern "C" int sinter_contact_state(void *handle, int what, int n, const char **ids)
+{
+  auto lmp = static_cast<LAMMPS *>(handle);
+  try {
+    std::vector<Fix *> fixes;
+    for (int k = 0; k < n; k++) {
+      Fix *fix = lmp->modify->get_fix_by_id(ids[k]);
+      if (!fix) return -1;
+      fixes.push_back(fix);
+    }
+    char keyword[] = "checkpoint", save[] = "save", restore[] = "restore";
+    char *args[2] = {keyword, what ? restore : save};
+    for (Fix *fix : fixes)
+      if (fix->modify_param(2, args) != 2) return -1;
+  } catch (...) {
+    return -1;
+  }
   return 0;
 }
