@@ -101,43 +101,67 @@ void FixSinterBonds::post_force(int /*vflag*/)
 
   const int *periodicity = domain->periodicity;
   const double prd[3] = {domain->xprd, domain->yprd, domain->zprd};
-  pull.assign(3 * sel.size(), 0.0);
-  active.assign(sel.size(), 0);
-  for (size_t k = 0; k < sel.size(); k++) {
-    if (broken[sel[k]]) continue;
-    const int a = ia[k], bb = ib[k];
+  const bool periodic = periodicity[0] || periodicity[1] || periodicity[2];
+  const bool square = (exponent == 2.0);
+  const size_t nsel = sel.size();
+  // (the per-step arithmetic reads the vectors through local pointers: writing a double may
+  // alias a vector's own pointer for the compiler, which then reloads them on every bond)
+  pull.resize(3 * nsel);    // read only where `active` is set, and written there
+  active.assign(nsel, 0);
+  const int *selected = sel.data(), *end_a = ia.data(), *end_b = ib.data();
+  const double *rsums = radius_sum.data(), *areas = area.data();
+  unsigned char *is_broken = broken.data(), *is_active = active.data();
+  double *pulls = pull.data();
+  for (size_t k = 0; k < nsel; k++) {
+    const int bond = selected[k];
+    if (is_broken[bond]) continue;
+    const int a = end_a[k], bb = end_b[k];
     double dx[3] = {x[a][0] - x[bb][0], x[a][1] - x[bb][1], x[a][2] - x[bb][2]};
-    for (int dim = 0; dim < 3; dim++)   // minimum image (a ghost may be a periodic image)
-      if (periodicity[dim]) dx[dim] -= prd[dim] * std::nearbyint(dx[dim] / prd[dim]);
+    if (periodic)
+      for (int dim = 0; dim < 3; dim++)   // minimum image (a ghost may be a periodic image)
+        if (periodicity[dim]) dx[dim] -= prd[dim] * std::nearbyint(dx[dim] / prd[dim]);
     // |dx| summed as numpy's einsum("ij,ij->i") does for 3 columns (x^2 + z^2) + y^2 (measured
     // on the pinned numpy): the forces equal the former numpy implementation bit for bit
     const double d = std::sqrt((dx[0] * dx[0] + dx[2] * dx[2]) + dx[1] * dx[1]);
-    const double rsum = radius_sum[sel[k]];
+    const double rsum = rsums[bond];
     const double eps = (d - rsum) / rsum;
     if (eps > rupture) {
-      broken[sel[k]] = 1;
+      is_broken[bond] = 1;
       continue;
     }
-    const double strain = (exponent == 2.0) ? eps * eps : std::pow(std::fabs(eps), exponent);
-    double magnitude = stiffness * area[sel[k]] * strain;
+    const double strain = square ? eps * eps : std::pow(std::fabs(eps), exponent);
+    double magnitude = stiffness * areas[bond] * strain;
     if (s) magnitude *= 2.0 * s[a] * s[bb] / (s[a] + s[bb]);
     const double scale = (d > 0.0) ? magnitude / d : 0.0;
-    for (int dim = 0; dim < 3; dim++) pull[3 * k + dim] = dx[dim] * scale;
-    active[k] = 1;
+    pulls[3 * k] = dx[0] * scale;
+    pulls[3 * k + 1] = dx[1] * scale;
+    pulls[3 * k + 2] = dx[2] * scale;
+    is_active[k] = 1;
   }
 
   // sums per local atom: first the lower-tag ends (pulled towards b), then the higher-tag ends
   fbond.assign(3 * (size_t) nlocal, 0.0);
-  for (size_t k = 0; k < sel.size(); k++)
-    if (active[k] && ia[k] < nlocal)
-      for (int dim = 0; dim < 3; dim++) fbond[3 * ia[k] + dim] += -pull[3 * k + dim];
-  for (size_t k = 0; k < sel.size(); k++)
-    if (active[k] && ib[k] < nlocal)
-      for (int dim = 0; dim < 3; dim++) fbond[3 * ib[k] + dim] += pull[3 * k + dim];
+  double *sums = fbond.data();
+  for (size_t k = 0; k < nsel; k++)
+    if (is_active[k] && end_a[k] < nlocal) {
+      double *to = sums + 3 * (size_t) end_a[k];
+      const double *from = pulls + 3 * k;
+      to[0] += -from[0];
+      to[1] += -from[1];
+      to[2] += -from[2];
+    }
+  for (size_t k = 0; k < nsel; k++)
+    if (is_active[k] && end_b[k] < nlocal) {
+      double *to = sums + 3 * (size_t) end_b[k];
+      const double *from = pulls + 3 * k;
+      to[0] += from[0];
+      to[1] += from[1];
+      to[2] += from[2];
+    }
   for (int i = 0; i < nlocal; i++) {
-    f[i][0] += fbond[3 * i];
-    f[i][1] += fbond[3 * i + 1];
-    f[i][2] += fbond[3 * i + 2];
+    f[i][0] += sums[3 * i];
+    f[i][1] += sums[3 * i + 1];
+    f[i][2] += sums[3 * i + 2];
   }
 }
 
