@@ -11,6 +11,7 @@ Units are those of the script (the paper's scene uses ``units si``).
 """
 from __future__ import annotations
 
+import ctypes
 import re
 from dataclasses import dataclass, field
 
@@ -177,6 +178,8 @@ class Engine:
         # sorts atoms only inside one): dropped at every command, never kept during one (the
         # per-step callbacks run inside `run`)
         self._views: dict = {}
+        self._arrays: dict = {}   # (name, ghosts) -> (data address, count, view), see atoms()
+        self._extract_address = None
         self._commanding = 0
         self._contact_computes = False
         self._restored: Checkpoint | None = None
@@ -634,12 +637,32 @@ class Engine:
                                             1 if arr.ndim == 1 else arr.shape[1])
         n = self.nlocal + (self.nghost if ghosts else 0)
         dtype, width = layout
-        arr = self._lmp.numpy.extract_atom(name, dtype, nelem=n, dim=width)
-        if arr is None:
-            raise KeyError(f"LAMMPS has no per-atom property '{name}'")
+        # LAMMPS keeps an array where it is until it grows it: a view made after an earlier
+        # command is valid again when the data (first row) and the count are the same
+        address = self._data_address(name, width)
+        known = self._arrays.get((name, ghosts))
+        if known is not None and known[0] == address and known[1] == n:
+            arr = known[2]
+        else:
+            arr = self._lmp.numpy.extract_atom(name, dtype, nelem=n, dim=width)
+            if arr is None:
+                raise KeyError(f"LAMMPS has no per-atom property '{name}'")
+            self._arrays[(name, ghosts)] = (address, n, arr)
         if not self._commanding:
             self._views[(name, ghosts)] = arr
         return arr
+
+    def _data_address(self, name: str, width: int) -> int | None:
+        """Where the data of per-atom property ``name`` starts (its first row for an array)."""
+        if self._extract_address is None:
+            # an own function object: the lammps module sets the shared one's restype per call
+            self._extract_address = self._lmp.lib["lammps_extract_atom"]
+            self._extract_address.restype = ctypes.c_void_p
+            self._extract_address.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
+        pointer = self._extract_address(self._lmp.lmp, name.encode())
+        if pointer and width > 1:
+            pointer = ctypes.cast(pointer, ctypes.POINTER(ctypes.c_void_p))[0]
+        return pointer
 
     def tags(self) -> np.ndarray:
         """Atom IDs of the local atoms (a view).
@@ -921,6 +944,12 @@ class Engine:
         """
         comm = getattr(self, "_field_comm", None)
         return None if comm is None else comm.neighbor_state()
+
+    @property
+    def has_neighbor_state(self) -> bool:
+        """Whether :meth:`neighbor_state` can answer (the plugin's field communication is set up;
+        it still answers None for a pair style without a list of its own)."""
+        return getattr(self, "_field_comm", None) is not None
 
     # ---- fix external ---------------------------------------------------------------
     def set_external_callback(self, fix_id: str, callback) -> None:

@@ -16,7 +16,7 @@ sec. 6) with a window of n >= 1 LAMMPS mechanics steps (docs/design.md decision 
         reproduce iteration K-1 bitwise, so w = 0 for every measure, Z_K = 0, accepted at K
         with the paper's Lambda_K (coupling.csv ``inferred`` 1, summary.json
         ``inferred_iterations``); else the fields are updated again at the same positions
-        if K >= 4 and the window is caught in an exact 2-cycle (pass K would start as pass K-2
+        if K >= 6 and the window is caught in an exact 2-cycle (pass K would start as pass K-2
         did: the same inputs and LAMMPS neighbour state, ``_cycle_tail``): iterations K..K_d
         repeat K-2 and K-1 in turn, their w are known, none reaches TOL, so the window is
         rejected at K_d without running them (summary.json ``cycle_inferred_iterations``)
@@ -226,7 +226,8 @@ class WindowLoop:
                         host.add_time("checkpoint", time.perf_counter() - t0)
                     self._mechanics(cp, window, nsub, h)
                     passes += 1
-                    fingerprint = eng.neighbor_state() if history is not None else None
+                    # (from pass 3 on: a 2-cycle shows from iteration 6, and most windows end at 2)
+                    fingerprint = eng.neighbor_state() if history is not None and k >= 3 else None
                 mech_inputs = inputs_now
                 graph = None   # the previous iterate's graph is released before the new one is read
                 graph = ctx.build_graph()
@@ -301,8 +302,7 @@ class WindowLoop:
         ``exact_repeat``, Algorithm 1's iteration (implicit), iterations inferable as for a repeat
         (``_inferable``), and a neighbour-state fingerprint from the plugin."""
         s = self.host.settings
-        return (s.exact_repeat and s.implicit and self._inferable()
-                and self.host.engine.neighbor_state() is not None)
+        return s.exact_repeat and s.implicit and self.host.engine.has_neighbor_state and self._inferable()
 
     def _cycle_tail(self, k: int, inputs_now, history: dict, measures, rows, controller, window,
                     violations: dict):
@@ -330,7 +330,7 @@ class WindowLoop:
         if not all(j in history for j in (k - 1, k - 2, k - 3)):
             return None
         comm = self.host.comm
-        same_state = history[k - 1][1] == history[k - 3][1]
+        same_state = history[k - 1][1] is not None and history[k - 1][1] == history[k - 3][1]
         if comm.Get_size() > 1:
             same_state = bool(comm.allreduce(same_state, op=MPI.LAND))
         if not same_state or not self._same_everywhere(inputs_now, history[k - 2][0]):

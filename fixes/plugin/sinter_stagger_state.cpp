@@ -17,7 +17,7 @@
    tags (a build numbers them), LAMMPS's build and sort schedule (the step of the last build,
    the next sort step, and the steps since the last build when a delay or an interval makes it
    matter). Two passes that start with equal such fingerprints and equal inputs evolve bitwise
-   alike. The hash is FNV-1a over the raw bytes (64 bit): equal states give equal hashes; a
+   alike. The hash is FNV-1a over the raw 64-bit words: equal states give equal hashes; a
    collision (unequal states, equal hashes) has probability ~2^-64 per comparison. */
 
 #include "atom.h"
@@ -38,14 +38,19 @@ using namespace LAMMPS_NS;
 namespace {
 
 struct Fnv1a {
+  // FNV-1a over 64-bit words (the trailing bytes one by one): ~1 ns per word, equal bytes give
+  // equal hashes
   uint64_t h = 1469598103934665603ULL;
   void bytes(const void *data, size_t n)
   {
     const unsigned char *p = static_cast<const unsigned char *>(data);
-    for (size_t k = 0; k < n; k++) {
-      h ^= p[k];
-      h *= 1099511628211ULL;
+    size_t k = 0;
+    for (; k + 8 <= n; k += 8) {
+      uint64_t w;
+      std::memcpy(&w, p + k, 8);
+      h = (h ^ w) * 1099511628211ULL;
     }
+    for (; k < n; k++) h = (h ^ p[k]) * 1099511628211ULL;
   }
   template <class T> void value(T v) { bytes(&v, sizeof v); }
 };
