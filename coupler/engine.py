@@ -179,6 +179,7 @@ class Engine:
         # per-step callbacks run inside `run`)
         self._views: dict = {}
         self._arrays: dict = {}   # (name, ghosts) -> (data address, count, view), see atoms()
+        self._state: dict = {}    # step, time, dt, nlocal, ... between two commands (_kept)
         self._extract_address = None
         self._commanding = 0
         self._contact_computes = False
@@ -231,6 +232,7 @@ class Engine:
             MPIAbortException): the other ranks do not know, the caller must stop every rank.
         """
         self._views.clear()
+        self._state.clear()
         self._commanding += 1
         try:
             self._lmp.command(line)
@@ -241,8 +243,10 @@ class Engine:
         finally:
             self._commanding -= 1
             self._views.clear()
+            self._state.clear()
         if _READ_RESTART.match(line):
             self._settle_unrestored_pair_settings()
+            self._state.clear()
         if re.match(r"\s*(fix|unfix)\s", line):
             # a style given through a variable (``fix platen all ${contact_wall} ...``, as the
             # scenes do) is seen only after LAMMPS's substitution: without it such a wall's
@@ -410,16 +414,26 @@ class Engine:
         return out
 
     # ---- global state ---------------------------------------------------------------
+    def _kept(self, name: str, read):
+        """A scalar of LAMMPS's state, read once between two LAMMPS commands (only a command
+        changes it; never kept during one: the per-step callbacks run inside `run`)."""
+        value = self._state.get(name)
+        if value is None:
+            value = read()
+            if not self._commanding:
+                self._state[name] = value
+        return value
+
     @property
     def step(self) -> int:
-        return int(self._lmp.extract_global("ntimestep"))
+        return self._kept("step", lambda: int(self._lmp.extract_global("ntimestep")))
 
     @property
     def time(self) -> float:
         """Simulated time (s) at the current step."""
-        return float(self._lmp.extract_global("atime")) + (
+        return self._kept("time", lambda: float(self._lmp.extract_global("atime")) + (
             self.step - int(self._lmp.extract_global("atimestep"))
-        ) * self.dt
+        ) * self.dt)
 
     def force_timeout(self) -> None:
         """Stop the LAMMPS run in progress after its current step (LAMMPS's own timeout flag;
@@ -439,19 +453,19 @@ class Engine:
 
     @property
     def dt(self) -> float:
-        return float(self._lmp.extract_global("dt"))
+        return self._kept("dt", lambda: float(self._lmp.extract_global("dt")))
 
     @property
     def nlocal(self) -> int:
-        return int(self._lmp.extract_setting("nlocal"))
+        return self._kept("nlocal", lambda: int(self._lmp.extract_setting("nlocal")))
 
     @property
     def nghost(self) -> int:
-        return int(self._lmp.extract_setting("nghost"))
+        return self._kept("nghost", lambda: int(self._lmp.extract_setting("nghost")))
 
     @property
     def natoms(self) -> int:
-        return int(self._lmp.get_natoms())
+        return self._kept("natoms", lambda: int(self._lmp.get_natoms()))
 
     def has_group(self, name: str) -> bool:
         """Whether a LAMMPS group exists.
