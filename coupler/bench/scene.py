@@ -191,6 +191,7 @@ def measure_run(script: Path, folder: Path, variables: dict) -> dict:
         "windows": summary.get("coupling_steps", 0),
         "iterations": summary.get("iterations", 0),
         "inferred_iterations": summary.get("inferred_iterations", 0),
+        "cycle_inferred_iterations": summary.get("cycle_inferred_iterations", 0),
         "rejections": summary.get("rejections", 0),
         "predictor": summary.get("stagger", {}).get("predictor"),
     }
@@ -270,10 +271,16 @@ def _run_text(run: dict) -> str:
     if run["windows"]:
         text += (f" + per-pass `run` overhead {run['lammps_pass_overhead_s']:.2f} s ({run['passes']} passes over "
                  f"{run['windows']} windows, {run['iterations']} iterations of which {run['inferred_iterations']} "
-                 f"inferred, {run['rejections']} rejections) + field work {run['fields_s']:.1f} s ({fields}) + "
+                 f"inferred{_cycle_text(run)}, {run['rejections']} rejections) + field work {run['fields_s']:.1f} s ({fields}) + "
                  f"window snapshots/restores {run['checkpoint_s']:.2f} s + accepted-window output "
                  f"{run['accepted_output_s']:.2f} s + the rest of the stagger {run['stagger_rest_s']:.2f} s")
     return text + f" + outside the runs (start-up, set-up) {run['outside_runs_s']:.1f} s"
+
+
+def _cycle_text(run: dict) -> str:
+    """The inferred iterations that ended 2-cycling windows (JSON of older runs: none recorded)."""
+    n = run.get("cycle_inferred_iterations")
+    return f" ({n} of them ending windows caught in an exact 2-cycle)" if n else ""
 
 
 def paragraph(data: dict | None, measured_at: str = "", flag: str = "") -> list[str]:
