@@ -82,6 +82,21 @@ def test_every_preconditioner_gives_the_direct_solution(bed):
         assert iterations[name] < 0.75 * iterations["jacobi"], iterations
 
 
+@pytest.mark.parametrize("name", ["ic0", "mdic"])
+def test_a_kept_sparsity_pattern_serves_new_values_and_is_rebuilt_for_new_rows(bed, name):
+    """The compiled preconditioner keeps its block's pattern between solves (same contacts and
+    free rows: only the values are refilled). Solves in sequence -- new areas on the kept
+    pattern, then fewer electrodes (other free rows: a new pattern), then the first system
+    again -- each give the direct solution of their own system."""
+    _, g, area, electrodes = bed
+    changed = area * (1.0 + 0.05 * np.random.default_rng(7).uniform(size=area.size))
+    one_electrode_less = [electrodes[0], (electrodes[1][0][: len(electrodes[1][0]) // 2], 0.0)]
+    for a, e in ((area, electrodes), (changed, electrodes), (changed, one_electrode_less), (area, electrodes)):
+        res = zohdi_current_local(g, a, e, closed=True, rtol=SOLVE_RTOL, preconditioner=name)
+        assert res.residual <= SOLVE_RTOL
+        assert np.abs(res.J - direct_current(g, a, e)).max() <= DIRECT_ATOL, name
+
+
 @pytest.mark.parametrize("name", PRECONDITIONERS)
 def test_cg_descends_monotonically_in_the_energy_norm(bed, name):
     """CG minimises ||x - x*||_A over a growing Krylov space only when the preconditioner is

@@ -244,7 +244,12 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   };
   long setup_ns = 0, apply_ns = 0, product_ns = 0, exchange_ns = 0, reduce_ns = 0;
   auto t_setup = Clock::now();
-  SinterPrecond::LocalPreconditioner &precond = fix->preconditioner;
+  if (preconditioner < SinterPrecond::JACOBI || preconditioner > SinterPrecond::MDIC) return -2;
+  SinterPrecond::LocalPreconditioner &precond = fix->preconditioners[preconditioner];
+  // on one rank with no contact reaching a ghost slot, no ghost value is ever read and every
+  // ghost row of a product is zero: the forward and reverse exchanges would change nothing
+  bool ghosts_read = lmp->comm->nprocs > 1;
+  for (long k = 0; k < m && !ghosts_read; k++) ghosts_read = cj[k] >= nlocal || ci[k] >= nlocal;
   const long resets = precond.build(preconditioner, omega, m, ci, cj, w, nlocal, is_free, diagonal);
   if (resets < 0) return -2;
   setup_ns = since(t_setup);
@@ -267,9 +272,11 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     auto t0 = Clock::now();
     for (long s = 0; s < nlocal; s++) slots[s] = is_free[s] ? v[s] : 0.0;
     fix->vector_data = slots.data();
-    fix->exchanges++;
     auto t1 = Clock::now();
-    lmp->comm->forward_comm(fix);
+    if (ghosts_read) {
+      fix->exchanges++;
+      lmp->comm->forward_comm(fix);
+    }
     exchange_ns += since(t1);
     std::fill(product.begin(), product.end(), 0.0);
     for (long k = 0; k < m; k++) {
@@ -278,9 +285,11 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
       product[cj[k]] -= flow;
     }
     fix->vector_data = product.data();
-    fix->exchanges++;
     t1 = Clock::now();
-    lmp->comm->reverse_comm(fix);
+    if (ghosts_read) {
+      fix->exchanges++;
+      lmp->comm->reverse_comm(fix);
+    }
     exchange_ns += since(t1);
     fix->vector_data = nullptr;
     for (long s = 0; s < nlocal; s++) out[s] = is_free[s] ? product[s] + extra[s] * slots[s] : 0.0;
@@ -300,6 +309,7 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   };
   if (preconditioner == SinterPrecond::DIC || preconditioner == SinterPrecond::MDIC) {    // Eisenstat's form
     auto exchange = [&](double *v, bool back) {
+      if (!ghosts_read) return;
       fix->vector_data = v;
       fix->exchanges++;
       auto t1 = Clock::now();
@@ -316,6 +326,10 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     long iterations = 0;
     const int status = precond.eisenstat_cg(m, ci, cj, w, nslots, diagonal, b, x, rtol, maxiter, comm,
                                             &iterations, &apply_ns, &product_ns);
+    if (precond.final_residual_sq() >= 0.0) {    // converged: its check was on the answer's true residual
+      report(iterations, precond.final_residual_sq(), precond.final_rhs_sq());
+      return status;
+    }
     apply(x, ap.data());    // the true residual of the answer
     double sums[2] = {0.0, 0.0};
     for (long s = 0; s < nlocal; s++) {

@@ -45,8 +45,10 @@ class FixSinterComm : public Fix {
   std::vector<double> contact_d, contact_a, contact_area;
   long find_contacts();
 
-  // the compiled CG's preconditioner (sinter_pcg), kept so its buffers serve the next solve
-  SinterPrecond::LocalPreconditioner preconditioner;
+  // the compiled CG's preconditioners (sinter_pcg), one per kind (Kind's numbering), kept so
+  // that their buffers and sparsity pattern serve the next solve of that kind (the heat's
+  // Jacobi solves do not evict the current's factor pattern)
+  SinterPrecond::LocalPreconditioner preconditioners[SinterPrecond::MDIC + 1];
   // the compiled CG's work vectors (slots, product over own + ghost slots; r, z, p, Ap over own
   // atoms), kept between solves and grown with the graph: fresh pages on every call cost ~10%
   std::vector<double> cg_slots, cg_product, cg_r, cg_z, cg_p, cg_ap;

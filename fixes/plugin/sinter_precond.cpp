@@ -8,86 +8,129 @@
 
 namespace SinterPrecond {
 
-long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *ci, const int64_t *cj,
-                                const double *w, long nlocal, const unsigned char *is_free,
-                                const double *diagonal)
+bool LocalPreconditioner::same_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal,
+                                        const unsigned char *is_free) const
 {
-  if (kind < JACOBI || kind > MDIC) return -1;
-  kind_ = kind;
+  return pattern_valid_ && m == (long) pattern_i_.size() && nlocal == n_ &&
+         std::equal(is_free, is_free + nlocal, free_.begin()) && std::equal(ci, ci + m, pattern_i_.begin()) &&
+         std::equal(cj, cj + m, pattern_j_.begin());
+}
+
+void LocalPreconditioner::build_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal,
+                                        const unsigned char *is_free)
+{
+  // the own free block's strictly lower triangle (L), columns ascending, and its transpose (U),
+  // as positions only: contacts -> U0 by row (counting sort; U0 row s holds the contacts whose
+  // smaller end is s, in contact order), U0 -> L by transposition, repeated columns merged
+  // (two contacts between one pair: periodic images), L -> U. What each contact's weight adds
+  // to is kept (contact_lower_), so a solve on the same pattern only refills values.
   n_ = nlocal;
   free_.assign(is_free, is_free + nlocal);
-  inverse_diagonal_.assign(nlocal, 0.0);
-  lower_ptr_.assign(nlocal + 1, 0);
-  lower_col_.clear();
-  lower_val_.clear();
-  if (kind == JACOBI) {
-    for (long s = 0; s < nlocal; s++)
-      if (is_free[s] && diagonal[s] > 0.0) inverse_diagonal_[s] = 1.0 / diagonal[s];
-    return 0;
-  }
-
-  // the own free block's strictly lower triangle (L) and its transpose (U), columns ascending
-  // (two counting sorts: contacts -> U0 by row, U0 -> L, L -> U), duplicates merged; the
-  // diagonal apart. Buffers are members: kept between calls, so no page faults per solve.
+  pattern_i_.assign(ci, ci + m);
+  pattern_j_.assign(cj, cj + m);
   auto inside = [&](int64_t a, int64_t b) { return b < nlocal && a != b && is_free[a] && is_free[b]; };
   std::vector<long> &uptr = work_ptr_, &fill = work_fill_;
   std::vector<int> &ucol = work_col_;
-  std::vector<double> &uval = work_val_;
+  std::vector<long> &contact_u0 = work_at_lower_;
   uptr.assign(nlocal + 1, 0);
   for (long k = 0; k < m; k++)
     if (inside(ci[k], cj[k])) uptr[std::min(ci[k], cj[k]) + 1]++;
   for (long s = 0; s < nlocal; s++) uptr[s + 1] += uptr[s];
   ucol.resize(uptr[nlocal]);
-  uval.resize(uptr[nlocal]);
   fill.assign(uptr.begin(), uptr.end() - 1);
+  contact_u0.assign(m, -1);
   for (long k = 0; k < m; k++)
     if (inside(ci[k], cj[k])) {
       const long q = fill[std::min(ci[k], cj[k])]++;
       ucol[q] = (int) std::max(ci[k], cj[k]);
-      uval[q] = -w[k];
+      contact_u0[k] = q;
     }
-  auto transpose = [&](const std::vector<long> &ptr, const std::vector<int> &col, const std::vector<double> &val,
-                       std::vector<long> &tptr, std::vector<int> &tcol, std::vector<double> &tval) {
-    tptr.assign(nlocal + 1, 0);
-    for (long q = 0; q < ptr[nlocal]; q++) tptr[col[q] + 1]++;
-    for (long s = 0; s < nlocal; s++) tptr[s + 1] += tptr[s];
-    tcol.resize(ptr[nlocal]);
-    tval.resize(ptr[nlocal]);
-    fill.assign(tptr.begin(), tptr.end() - 1);
-    for (long s = 0; s < nlocal; s++)
-      for (long q = ptr[s]; q < ptr[s + 1]; q++) {
-        const long t = fill[col[q]]++;
-        tcol[t] = (int) s;
-        tval[t] = val[q];
-      }
-  };
-  transpose(uptr, ucol, uval, lower_ptr_, lower_col_, lower_val_);
-  long kept = 0;    // merge repeated columns (two contacts between one pair: periodic images)
+  // U0 -> L (unmerged): row = U0's column, column = U0's row, ascending
+  std::vector<long> &u0_to_l = work_at_upper_;
+  lower_ptr_.assign(nlocal + 1, 0);
+  for (long q = 0; q < uptr[nlocal]; q++) lower_ptr_[ucol[q] + 1]++;
+  for (long s = 0; s < nlocal; s++) lower_ptr_[s + 1] += lower_ptr_[s];
+  lower_col_.resize(uptr[nlocal]);
+  u0_to_l.resize(uptr[nlocal]);
+  fill.assign(lower_ptr_.begin(), lower_ptr_.end() - 1);
+  for (long s = 0; s < nlocal; s++)
+    for (long q = uptr[s]; q < uptr[s + 1]; q++) {
+      const long t = fill[ucol[q]]++;
+      lower_col_[t] = (int) s;
+      u0_to_l[q] = t;
+    }
+  // merge repeated columns; fill[] reused as the unmerged -> merged position
+  fill.resize(uptr[nlocal]);
+  long kept = 0;
   for (long s = 0, start = 0; s < nlocal; s++) {
     const long end = lower_ptr_[s + 1];
     lower_ptr_[s] = kept;
     for (long q = start; q < end; q++) {
       if (kept > lower_ptr_[s] && lower_col_[kept - 1] == lower_col_[q]) {
-        lower_val_[kept - 1] += lower_val_[q];
+        fill[q] = kept - 1;
       } else {
         lower_col_[kept] = lower_col_[q];
-        lower_val_[kept++] = lower_val_[q];
+        fill[q] = kept++;
       }
     }
     start = end;
   }
   lower_ptr_[nlocal] = kept;
   lower_col_.resize(kept);
-  lower_val_.resize(kept);
+  contact_lower_.assign(m, -1);
+  contact_upper_row_.assign(m, -1);
+  for (long k = 0; k < m; k++)
+    if (contact_u0[k] >= 0) {
+      contact_lower_[k] = fill[u0_to_l[contact_u0[k]]];
+      contact_upper_row_[k] = std::min(ci[k], cj[k]);
+    }
+  // L -> U: upper_ptr_/upper_col_, and where each L entry sits in U
+  upper_ptr_.assign(nlocal + 1, 0);
+  for (long p = 0; p < kept; p++) upper_ptr_[lower_col_[p] + 1]++;
+  for (long s = 0; s < nlocal; s++) upper_ptr_[s + 1] += upper_ptr_[s];
+  upper_col_.resize(kept);
+  lower_to_upper_.resize(kept);
+  fill.assign(upper_ptr_.begin(), upper_ptr_.end() - 1);
+  for (long s = 0; s < nlocal; s++)
+    for (long p = lower_ptr_[s]; p < lower_ptr_[s + 1]; p++) {
+      const long t = fill[lower_col_[p]]++;
+      upper_col_[t] = (int) s;
+      lower_to_upper_[p] = t;
+    }
+  pattern_valid_ = true;
+  pattern_builds_++;
+}
+
+long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *ci, const int64_t *cj,
+                                const double *w, long nlocal, const unsigned char *is_free,
+                                const double *diagonal)
+{
+  if (kind < JACOBI || kind > MDIC) return -1;
+  kind_ = kind;
+  inverse_diagonal_.assign(nlocal, 0.0);
+  if (kind == JACOBI) {
+    n_ = nlocal;
+    free_.assign(is_free, is_free + nlocal);
+    pattern_valid_ = false;
+    for (long s = 0; s < nlocal; s++)
+      if (is_free[s] && diagonal[s] > 0.0) inverse_diagonal_[s] = 1.0 / diagonal[s];
+    return 0;
+  }
+  if (!same_pattern(m, ci, cj, nlocal, is_free)) build_pattern(m, ci, cj, nlocal, is_free);
+  // A's values on the kept pattern (duplicates summed in contact order, as the merge did)
+  const long nnz = lower_ptr_[nlocal];
+  lower_val_.assign(nnz, 0.0);
+  for (long k = 0; k < m; k++)
+    if (contact_lower_[k] >= 0) lower_val_[contact_lower_[k]] -= w[k];
   if (kind == DIC || kind == MDIC) {
     // D-ILU: only the diagonal changes, d_i = a_ii - sum_k a_ik^2 / d_k; L keeps A's values.
     // MDIC: d_i = a_ii - sum_k (a_ik / d_k) (a_ik + omega (sum_{j > k, j != i} a_kj)), the
-    // row sums of W D^-1 W^T equal to A's at omega = 1 (U0 still holds each row's upper part)
+    // row sums of W D^-1 W^T equal to A's at omega = 1 (upper_sum: each row's upper part)
     const double relax = kind == MDIC ? omega : 0.0;
     std::vector<double> &upper_sum = work_sum_;
     upper_sum.assign(nlocal, 0.0);
-    for (long s = 0; s < nlocal; s++)
-      for (long q = uptr[s]; q < uptr[s + 1]; q++) upper_sum[s] += uval[q];
+    for (long k = 0; k < m; k++)
+      if (contact_upper_row_[k] >= 0) upper_sum[contact_upper_row_[k]] += -w[k];
     std::vector<double> &pivot = dic_pivot_;
     pivot.assign(nlocal, 0.0);
     long resets = 0;
@@ -106,9 +149,22 @@ long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *c
       pivot[i] = d;
       inverse_diagonal_[i] = 1.0 / d;
     }
+    // W's rows and columns scaled by 1 / d' of their row, for the triangular solves of
+    // eisenstat_cg: no division on the chain from one row's value to the next
+    lower_scaled_.resize(nnz);
+    upper_scaled_.resize(nnz);
+    for (long i = 0; i < nlocal; i++)
+      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) {
+        lower_scaled_[p] = lower_val_[p] * inverse_diagonal_[i];
+        upper_scaled_[lower_to_upper_[p]] = lower_val_[p] * inverse_diagonal_[lower_col_[p]];
+      }
     return resets;
   }
-  transpose(lower_ptr_, lower_col_, lower_val_, uptr, ucol, uval);
+  std::vector<long> &uptr = upper_ptr_;
+  std::vector<int> &ucol = upper_col_;
+  std::vector<double> &uval = work_val_;
+  uval.resize(nnz);
+  for (long p = 0; p < nnz; p++) uval[lower_to_upper_[p]] = lower_val_[p];
 
   // IKJ incomplete LU on the pattern of A (MIC0: dropped fill times omega onto the diagonal);
   // L's values become the factor's l_ik, U's its u_kj, pivot the diagonal D
@@ -219,19 +275,26 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   cross.clear();
   for (long k = 0; k < m; k++)
     if (cj[k] >= n) cross.push_back(k);
-  // out = W^-T (scale . v), by columns (descending rows); scale = E, or none (nullptr)
+  // out = W^-T (scale . v) (descending rows, each a gather over its upper row: W^T's rows,
+  // scaled by 1 / d'; the entry of the row just computed, its smallest column, comes last);
+  // scale = E, or none (nullptr)
+  const long *uptr = upper_ptr_.data(), *lptr = lower_ptr_.data();
+  const int *ucol = upper_col_.data(), *lcol = lower_col_.data();
+  const double *uval = upper_scaled_.data(), *lval = lower_scaled_.data(), *inv_d = inverse_diagonal_.data();
   auto backward = [&](const double *v, const double *scale, double *out) {
     auto t0 = Clock::now();
-    for (long s = 0; s < n; s++) out[s] = is_free[s] ? (scale ? scale[s] * v[s] : v[s]) : 0.0;
     for (long i = n - 1; i >= 0; i--) {
-      if (!is_free[i]) continue;
-      out[i] /= d[i];
-      const double oi = out[i];
-      for (long k = lower_ptr_[i]; k < lower_ptr_[i + 1]; k++) out[lower_col_[k]] -= lower_val_[k] * oi;
+      if (!is_free[i]) {
+        out[i] = 0.0;
+        continue;
+      }
+      double s = (scale ? scale[i] * v[i] : v[i]) * inv_d[i];
+      for (long k = uptr[i + 1] - 1; k >= uptr[i]; k--) s -= uval[k] * out[ucol[k]];
+      out[i] = s;
     }
     *solve_ns += since(t0);
   };
-  // u = W^-1 v (ascending rows)
+  // u = W^-1 v (ascending rows, L's rows scaled by 1 / d')
   auto forward = [&](const double *v, double *out) {
     auto t0 = Clock::now();
     for (long i = 0; i < n; i++) {
@@ -239,9 +302,9 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
         out[i] = 0.0;
         continue;
       }
-      double s = v[i];
-      for (long k = lower_ptr_[i]; k < lower_ptr_[i + 1]; k++) s -= lower_val_[k] * out[lower_col_[k]];
-      out[i] = s / d[i];
+      double s = v[i] * inv_d[i];
+      for (long k = lptr[i]; k < lptr[i + 1]; k++) s -= lval[k] * out[lcol[k]];
+      out[i] = s;
     }
     *solve_ns += since(t0);
   };
@@ -271,10 +334,10 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
         coupling[i] = 0.0;
         continue;
       }
-      double s = e[i] * v[i] + shift[i] * slots[i] + coupling[i];
+      double s = (e[i] * v[i] + shift[i] * slots[i] + coupling[i]) * inv_d[i];
       coupling[i] = 0.0;
-      for (long k = lower_ptr_[i]; k < lower_ptr_[i + 1]; k++) s -= lower_val_[k] * q[lower_col_[k]];
-      q[i] = s / d[i];
+      for (long k = lptr[i]; k < lptr[i + 1]; k++) s -= lval[k] * q[lcol[k]];
+      q[i] = s;
       out[i] = e[i] * (slots[i] + q[i]);
       dot += v[i] * out[i];
     }
@@ -303,25 +366,26 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   forward(r.data(), u.data());
   for (long s = 0; s < n; s++) bhat[s] = e[s] * u[s];
   hat_product(yhat.data(), p.data());
-  double sums[2] = {0.0, 0.0};
+  double sums[3] = {0.0, 0.0, 0.0};
   for (long s = 0; s < n; s++) {
     r[s] = bhat[s] - p[s];
     sums[0] += r[s] * r[s];
     sums[1] += (is_free[s] ? b[s] * b[s] : 0.0);
+    sums[2] += bhat[s] * bhat[s];
   }
-  exchange.allsum(sums, 2);
+  exchange.allsum(sums, 3);
   double rr = sums[0];
-  const double bb = sums[1];
+  const double bb = sums[1], bhat2 = sums[2];
   *iterations = 0;
+  final_bb_ = bb;
+  final_rr_ = -1.0;
   if (bb == 0.0) {
     for (long s = 0; s < n; s++) x[s] = 0.0;
+    final_rr_ = 0.0;
     return 0;
   }
   // the recurrence's ||rhat|| stands for the true residual until it claims convergence; then
   // the true residual decides, and the target tightens by their ratio if it is not there yet
-  double bhat2 = 0.0;
-  for (long s = 0; s < n; s++) bhat2 += bhat[s] * bhat[s];
-  exchange.allsum(&bhat2, 1);
   double target = rtol * rtol * bhat2;
   const double goal = rtol * rtol * bb;
   std::copy(r.begin(), r.end(), p.begin());
@@ -330,7 +394,10 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
     if (rr <= target) {
       solution();
       const double truth = true_residual();
-      if (truth <= goal || rr == 0.0) return 0;
+      if (truth <= goal || rr == 0.0) {
+        final_rr_ = truth;
+        return 0;
+      }
       target *= 0.5 * goal / truth;
     }
     if (*iterations >= maxiter) {

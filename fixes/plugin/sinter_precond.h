@@ -68,10 +68,33 @@ class LocalPreconditioner {
   int eisenstat_cg(long m, const int64_t *ci, const int64_t *cj, const double *w, long nslots,
                    const double *diagonal, const double *b, double *x, double rtol, long maxiter,
                    const Exchange &exchange, long *iterations, long *solve_ns, long *rest_ns);
+  /* After eisenstat_cg: ||b - A x||^2 over all ranks of the x it returned when it checked it
+     (converged), else -1; and ||b||^2 over all ranks. */
+  double final_residual_sq() const { return final_rr_; }
+  double final_rhs_sq() const { return final_bb_; }
+  /* How often the sparsity pattern was rebuilt (a solve on the contacts and free rows of the
+     last one reuses it and refills only the values). */
+  long pattern_builds() const { return pattern_builds_; }
 
  private:
+  /* Whether the contacts and free rows are those the kept pattern was built from. */
+  bool same_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal, const unsigned char *is_free) const;
+  /* The positions of the block's strictly lower triangle and its transpose (values apart). */
+  void build_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal, const unsigned char *is_free);
+
   int kind_ = JACOBI;
   long n_ = 0;
+  // the pattern's key (the contacts it was built from; free_ is part of it) and its maps
+  bool pattern_valid_ = false;
+  long pattern_builds_ = 0;
+  std::vector<int64_t> pattern_i_, pattern_j_;
+  std::vector<long> contact_lower_;      // per contact: its entry of L, or -1 (outside the block)
+  std::vector<long> contact_upper_row_;  // per contact in the block: its smaller end, else -1
+  std::vector<long> upper_ptr_;          // L^T (CSR rows, columns ascending)
+  std::vector<int> upper_col_;
+  std::vector<long> lower_to_upper_;     // per entry of L: its position in L^T
+  std::vector<double> lower_scaled_, upper_scaled_;   // DIC/MDIC: W's rows / columns times 1 / d'
+  double final_rr_ = -1.0, final_bb_ = 0.0;
   std::vector<unsigned char> free_;
   std::vector<double> inverse_diagonal_;    // 1 / d of the factor (Jacobi: of A)
   std::vector<long> lower_ptr_;             // the strictly lower rows of L (CSR)
