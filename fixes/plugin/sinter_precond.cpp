@@ -16,75 +16,140 @@ bool LocalPreconditioner::same_pattern(long m, const int64_t *ci, const int64_t 
          std::equal(cj, cj + m, pattern_j_.begin());
 }
 
-void LocalPreconditioner::build_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal,
-                                        const unsigned char *is_free)
+void LocalPreconditioner::order_rows(long m, const int64_t *ci, const int64_t *cj, const double *w, long nlocal,
+                                      const unsigned char *is_free, const double *diagonal, bool by_levels)
 {
-  // the own free block's strictly lower triangle (L), columns ascending, and its transpose (U),
-  // as positions only: contacts -> U0 by row (counting sort; U0 row s holds the contacts whose
-  // smaller end is s, in contact order), U0 -> L by transposition, repeated columns merged
-  // (two contacts between one pair: periodic images), L -> U. What each contact's weight adds
-  // to is kept (contact_lower_), so a solve on the same pattern only refills values.
+  order_.resize(nlocal);
+  rank_.resize(nlocal);
+  for (long s = 0; s < nlocal; s++) order_[s] = (int) s;
+  if (by_levels) {
+    // breadth-first levels over the block's contacts from its boundary rows: those whose
+    // diagonal exceeds their couplings inside the block (a contact to a held row or a ghost
+    // slot, an electrode or capacity term). Rows of one level keep LAMMPS's order; rows no
+    // boundary reaches, and held rows, come last. A boundary-first order makes the factor
+    // carry the field from where it is fixed inwards (fewer CG iterations than LAMMPS's own
+    // order on the benches' beds); any order gives an SPD factor.
+    auto inside = [&](int64_t a, int64_t b) { return b < nlocal && a != b && is_free[a] && is_free[b]; };
+    std::vector<long> &ptr = work_ptr_, &fill = work_fill_;
+    std::vector<int> &adj = work_col_;
+    std::vector<double> &inner = work_sum_;
+    ptr.assign(nlocal + 1, 0);
+    inner.assign(nlocal, 0.0);
+    for (long k = 0; k < m; k++)
+      if (inside(ci[k], cj[k])) {
+        ptr[ci[k] + 1]++;
+        ptr[cj[k] + 1]++;
+        inner[ci[k]] += w[k];
+        inner[cj[k]] += w[k];
+      }
+    for (long s = 0; s < nlocal; s++) ptr[s + 1] += ptr[s];
+    adj.resize(ptr[nlocal]);
+    fill.assign(ptr.begin(), ptr.end() - 1);
+    for (long k = 0; k < m; k++)
+      if (inside(ci[k], cj[k])) {
+        adj[fill[ci[k]]++] = (int) cj[k];
+        adj[fill[cj[k]]++] = (int) ci[k];
+      }
+    std::vector<long> &level = work_at_upper_;
+    level.assign(nlocal, -1);
+    long placed = 0;
+    for (long s = 0; s < nlocal; s++)
+      if (is_free[s] && diagonal[s] - inner[s] > 1e-12 * diagonal[s]) {
+        level[s] = 0;
+        order_[placed++] = (int) s;
+      }
+    // the queue is order_ itself: each level is appended in the order of the previous one;
+    // rows of one level are then sorted by LAMMPS's index
+    for (long head = 0, start = 0, lv = 0; start < placed; lv++) {
+      const long end = placed;
+      std::sort(order_.begin() + start, order_.begin() + end);
+      for (head = start; head < end; head++)
+        for (long q = ptr[order_[head]]; q < ptr[order_[head] + 1]; q++)
+          if (level[adj[q]] < 0) {
+            level[adj[q]] = lv + 1;
+            order_[placed++] = adj[q];
+          }
+      start = end;
+    }
+    for (long s = 0; s < nlocal; s++)
+      if (level[s] < 0) order_[placed++] = (int) s;
+  }
+  for (long s = 0; s < nlocal; s++) rank_[order_[s]] = (int) s;
+  identity_order_ = true;
+  for (long s = 0; s < nlocal && identity_order_; s++) identity_order_ = order_[s] == s;
+}
+
+void LocalPreconditioner::build_pattern(long m, const int64_t *ci_in, const int64_t *cj_in, long nlocal,
+                                        const unsigned char *is_free_in)
+{
+  // the own free block's strictly lower triangle (L: row = the contact's larger end), columns
+  // ascending, repeated columns merged (two contacts between one pair: periodic images): a
+  // counting sort of the contacts by row, each short row then sorted by column (stable:
+  // repeats stay in contact order); its transpose U by a counting sort of L (columns come out
+  // ascending). What each contact's weight adds to is kept (contact_lower_), so a solve on the
+  // same pattern only refills values.
   n_ = nlocal;
-  free_.assign(is_free, is_free + nlocal);
-  pattern_i_.assign(ci, ci + m);
-  pattern_j_.assign(cj, cj + m);
-  auto inside = [&](int64_t a, int64_t b) { return b < nlocal && a != b && is_free[a] && is_free[b]; };
-  std::vector<long> &uptr = work_ptr_, &fill = work_fill_;
-  std::vector<int> &ucol = work_col_;
-  std::vector<long> &contact_u0 = work_at_lower_;
-  uptr.assign(nlocal + 1, 0);
-  for (long k = 0; k < m; k++)
-    if (inside(ci[k], cj[k])) uptr[std::min(ci[k], cj[k]) + 1]++;
-  for (long s = 0; s < nlocal; s++) uptr[s + 1] += uptr[s];
-  ucol.resize(uptr[nlocal]);
-  fill.assign(uptr.begin(), uptr.end() - 1);
-  contact_u0.assign(m, -1);
-  for (long k = 0; k < m; k++)
-    if (inside(ci[k], cj[k])) {
-      const long q = fill[std::min(ci[k], cj[k])]++;
-      ucol[q] = (int) std::max(ci[k], cj[k]);
-      contact_u0[k] = q;
-    }
-  // U0 -> L (unmerged): row = U0's column, column = U0's row, ascending
-  std::vector<long> &u0_to_l = work_at_upper_;
+  free_.assign(is_free_in, is_free_in + nlocal);
+  pattern_i_.assign(ci_in, ci_in + m);
+  pattern_j_.assign(cj_in, cj_in + m);
+  // rows in the preconditioner's order (rank_: LAMMPS's index -> row); ghost slots excluded
+  pfree_.resize(nlocal);
+  for (long s = 0; s < nlocal; s++) pfree_[rank_[s]] = is_free_in[s];
+  const unsigned char *is_free = pfree_.data();
+  std::vector<int> &lo = work_lo_, &hi = work_hi_;    // per contact: its two rows; hi -1 outside
+  lo.resize(m);
+  hi.resize(m);
   lower_ptr_.assign(nlocal + 1, 0);
-  for (long q = 0; q < uptr[nlocal]; q++) lower_ptr_[ucol[q] + 1]++;
+  for (long k = 0; k < m; k++) {
+    hi[k] = -1;
+    if (cj_in[k] >= nlocal || ci_in[k] == cj_in[k]) continue;
+    const int a = rank_[ci_in[k]], b = rank_[cj_in[k]];
+    if (!is_free[a] || !is_free[b]) continue;
+    lo[k] = std::min(a, b);
+    hi[k] = std::max(a, b);
+    lower_ptr_[hi[k] + 1]++;
+  }
   for (long s = 0; s < nlocal; s++) lower_ptr_[s + 1] += lower_ptr_[s];
-  lower_col_.resize(uptr[nlocal]);
-  u0_to_l.resize(uptr[nlocal]);
+  const long entries = lower_ptr_[nlocal];
+  std::vector<int> &contact = work_contact_;
+  std::vector<long> &fill = work_fill_;
+  lower_col_.resize(entries);
+  contact.resize(entries);
   fill.assign(lower_ptr_.begin(), lower_ptr_.end() - 1);
-  for (long s = 0; s < nlocal; s++)
-    for (long q = uptr[s]; q < uptr[s + 1]; q++) {
-      const long t = fill[ucol[q]]++;
-      lower_col_[t] = (int) s;
-      u0_to_l[q] = t;
+  for (long k = 0; k < m; k++)
+    if (hi[k] >= 0) {
+      const long p = fill[hi[k]]++;
+      lower_col_[p] = lo[k];
+      contact[p] = (int) k;
     }
-  // merge repeated columns; fill[] reused as the unmerged -> merged position
-  fill.resize(uptr[nlocal]);
+  contact_lower_.assign(m, -1);
   long kept = 0;
   for (long s = 0, start = 0; s < nlocal; s++) {
     const long end = lower_ptr_[s + 1];
+    for (long q = start + 1; q < end; q++) {    // insertion sort of the row by column
+      const int c = lower_col_[q], k = contact[q];
+      long r = q;
+      for (; r > start && lower_col_[r - 1] > c; r--) {
+        lower_col_[r] = lower_col_[r - 1];
+        contact[r] = contact[r - 1];
+      }
+      lower_col_[r] = c;
+      contact[r] = k;
+    }
     lower_ptr_[s] = kept;
     for (long q = start; q < end; q++) {
       if (kept > lower_ptr_[s] && lower_col_[kept - 1] == lower_col_[q]) {
-        fill[q] = kept - 1;
+        contact_lower_[contact[q]] = (int) (kept - 1);
       } else {
         lower_col_[kept] = lower_col_[q];
-        fill[q] = kept++;
+        contact_lower_[contact[q]] = (int) kept++;
       }
     }
     start = end;
   }
   lower_ptr_[nlocal] = kept;
   lower_col_.resize(kept);
-  contact_lower_.assign(m, -1);
-  contact_upper_row_.assign(m, -1);
-  for (long k = 0; k < m; k++)
-    if (contact_u0[k] >= 0) {
-      contact_lower_[k] = fill[u0_to_l[contact_u0[k]]];
-      contact_upper_row_[k] = std::min(ci[k], cj[k]);
-    }
-  // L -> U: upper_ptr_/upper_col_, and where each L entry sits in U
+  // U = L^T: rows traversed ascending, so each U row's columns come out ascending
   upper_ptr_.assign(nlocal + 1, 0);
   for (long p = 0; p < kept; p++) upper_ptr_[lower_col_[p] + 1]++;
   for (long s = 0; s < nlocal; s++) upper_ptr_[s + 1] += upper_ptr_[s];
@@ -95,7 +160,7 @@ void LocalPreconditioner::build_pattern(long m, const int64_t *ci, const int64_t
     for (long p = lower_ptr_[s]; p < lower_ptr_[s + 1]; p++) {
       const long t = fill[lower_col_[p]]++;
       upper_col_[t] = (int) s;
-      lower_to_upper_[p] = t;
+      lower_to_upper_[p] = (int) t;
     }
   pattern_valid_ = true;
   pattern_builds_++;
@@ -116,7 +181,16 @@ long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *c
       if (is_free[s] && diagonal[s] > 0.0) inverse_diagonal_[s] = 1.0 / diagonal[s];
     return 0;
   }
-  if (!same_pattern(m, ci, cj, nlocal, is_free)) build_pattern(m, ci, cj, nlocal, is_free);
+  if (!same_pattern(m, ci, cj, nlocal, is_free) || pattern_kind_ != kind) {
+    order_rows(m, ci, cj, w, nlocal, is_free, diagonal, kind == DIC || kind == MDIC);
+    build_pattern(m, ci, cj, nlocal, is_free);
+    pattern_kind_ = kind;
+  }
+  // from here on rows are in the preconditioner's order
+  pdiag_.resize(nlocal);
+  for (long s = 0; s < nlocal; s++) pdiag_[rank_[s]] = diagonal[s];
+  is_free = pfree_.data();
+  diagonal = pdiag_.data();
   // A's values on the kept pattern (duplicates summed in contact order, as the merge did)
   const long nnz = lower_ptr_[nlocal];
   lower_val_.assign(nnz, 0.0);
@@ -129,10 +203,15 @@ long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *c
     const double relax = kind == MDIC ? omega : 0.0;
     std::vector<double> &upper_sum = work_sum_;
     upper_sum.assign(nlocal, 0.0);
-    for (long k = 0; k < m; k++)
-      if (contact_upper_row_[k] >= 0) upper_sum[contact_upper_row_[k]] += -w[k];
+    for (long i = 0; i < nlocal; i++)    // row k's upper part: the entries of L in column k
+      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) upper_sum[lower_col_[p]] += lower_val_[p];
     std::vector<double> &pivot = dic_pivot_;
     pivot.assign(nlocal, 0.0);
+    // W's rows and columns scaled by 1 / d' of their row, for the triangular solves of
+    // eisenstat_cg (no division on the chain from one row's value to the next); filled in the
+    // same pass, as each pivot is known
+    lower_scaled_.resize(nnz);
+    upper_scaled_.resize(nnz);
     long resets = 0;
     for (long i = 0; i < nlocal; i++) {
       if (!is_free[i]) continue;
@@ -140,24 +219,18 @@ long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *c
       for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) {
         const double a = lower_val_[p];
         const int k = lower_col_[p];
-        d -= a / pivot[k] * (a + relax * (upper_sum[k] - a));
+        d -= a * inverse_diagonal_[k] * (a + relax * (upper_sum[k] - a));
+        upper_scaled_[lower_to_upper_[p]] = a * inverse_diagonal_[k];
       }
       if (!(d > (kind == MDIC ? 0.1 * diagonal[i] : 0.0))) {
         d = diagonal[i];
         resets++;
       }
       pivot[i] = d;
-      inverse_diagonal_[i] = 1.0 / d;
+      const double inv = 1.0 / d;
+      inverse_diagonal_[i] = inv;
+      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) lower_scaled_[p] = lower_val_[p] * inv;
     }
-    // W's rows and columns scaled by 1 / d' of their row, for the triangular solves of
-    // eisenstat_cg: no division on the chain from one row's value to the next
-    lower_scaled_.resize(nnz);
-    upper_scaled_.resize(nnz);
-    for (long i = 0; i < nlocal; i++)
-      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) {
-        lower_scaled_[p] = lower_val_[p] * inverse_diagonal_[i];
-        upper_scaled_[lower_to_upper_[p]] = lower_val_[p] * inverse_diagonal_[lower_col_[p]];
-      }
     return resets;
   }
   std::vector<long> &uptr = upper_ptr_;
@@ -216,9 +289,24 @@ void LocalPreconditioner::apply(const double *r, double *z) const
     for (long s = 0; s < n; s++) z[s] = r[s] * inverse_diagonal_[s];
     return;
   }
+  if (identity_order_) {
+    apply_ordered(r, z);
+    return;
+  }
+  apply_r_.resize(n);
+  apply_z_.resize(n);
+  for (long i = 0; i < n; i++) apply_r_[i] = r[order_[i]];
+  apply_ordered(apply_r_.data(), apply_z_.data());
+  for (long i = 0; i < n; i++) z[order_[i]] = apply_z_[i];
+}
+
+void LocalPreconditioner::apply_ordered(const double *r, double *z) const
+{
+  const long n = n_;
+  const unsigned char *is_free = pfree_.data();
   if (kind_ == DIC || kind_ == MDIC) {    // z = W^-T D' W^-1 r: forward, scale, backward by columns
     for (long i = 0; i < n; i++) {
-      double s = free_[i] ? r[i] : 0.0;
+      double s = is_free[i] ? r[i] : 0.0;
       for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) s -= lower_val_[p] * z[lower_col_[p]];
       z[i] = s * inverse_diagonal_[i];
     }
@@ -232,7 +320,7 @@ void LocalPreconditioner::apply(const double *r, double *z) const
   }
   // L y = r (forward), then z = D^-1 y, then L^T z = D^-1 y by columns (backward)
   for (long i = 0; i < n; i++) {
-    double s = free_[i] ? r[i] : 0.0;
+    double s = is_free[i] ? r[i] : 0.0;
     for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) s -= lower_val_[p] * z[lower_col_[p]];
     z[i] = s;
   }
@@ -257,19 +345,24 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
     return (long) std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now() - t0).count();
   };
   const long n = n_;
-  const unsigned char *is_free = free_.data();
+  // the CG's vectors are in the preconditioner's row order (row i is LAMMPS's slot order_[i]);
+  // b, x, diagonal, and the exchanged `slots` and `coupling`, in LAMMPS's
+  const unsigned char *is_free = pfree_.data();
+  const int *order = order_.data();
   const std::vector<double> &d = dic_pivot_;
   // every element is written before it is read (ghost slots of `slots` by the forward
   // exchange), except `coupling`, which starts zero
-  for (std::vector<double> *v : {&cg_e_, &cg_shift_, &cg_u_, &cg_yhat_, &cg_r_, &cg_p_, &cg_q_, &cg_ap_, &cg_bhat_})
+  for (std::vector<double> *v : {&cg_e_, &cg_shift_, &cg_u_, &cg_yhat_, &cg_r_, &cg_p_, &cg_q_, &cg_ap_, &cg_bhat_,
+                                 &cg_t_, &cg_x_})
     v->resize(n);
   cg_slots_.resize(nslots);
   cg_coupling_.assign(nslots, 0.0);
   std::vector<double> &e = cg_e_, &shift = cg_shift_, &u = cg_u_, &yhat = cg_yhat_, &r = cg_r_, &p = cg_p_,
-                      &q = cg_q_, &ap = cg_ap_, &bhat = cg_bhat_, &slots = cg_slots_, &coupling = cg_coupling_;
-  for (long s = 0; s < n; s++) {
-    e[s] = is_free[s] ? std::sqrt(d[s]) : 0.0;
-    shift[s] = is_free[s] ? diagonal[s] - 2.0 * d[s] : 0.0;
+                      &q = cg_q_, &ap = cg_ap_, &bhat = cg_bhat_, &t = cg_t_, &xo = cg_x_, &slots = cg_slots_,
+                      &coupling = cg_coupling_;
+  for (long i = 0; i < n; i++) {
+    e[i] = is_free[i] ? std::sqrt(d[i]) : 0.0;
+    shift[i] = is_free[i] ? diagonal[order[i]] - 2.0 * d[i] : 0.0;
   }
   std::vector<long> &cross = cg_cross_;    // contacts to ghost slots: the couplings W does not hold
   cross.clear();
@@ -310,11 +403,13 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   };
   // out = E W^-1 A W^-T E v and the local v.out: t = W^-T E v; A t = W t + W^T t + (D - 2 D') t
   // + C t, so W^-1 A t = t + W^-1 (E v + (D - 2 D') t + C t), C t the couplings to ghost slots.
-  // t lives in the own part of `slots` (its ghost part filled by the exchange); `coupling` is
-  // kept zero between calls (own rows read and cleared, then the ghost slots)
+  // t is copied into the own part of `slots` (LAMMPS's order; its ghost part filled by the
+  // exchange); `coupling` is kept zero between calls (own rows read and cleared, then the
+  // ghost slots)
   auto hat_product = [&](const double *v, double *out) {
-    backward(v, e.data(), slots.data());
+    backward(v, e.data(), t.data());
     auto t0 = Clock::now();
+    for (long i = 0; i < n; i++) slots[order[i]] = t[i];    // other ranks' cross contacts read them too
     exchange.forward(slots.data());
     for (long k : cross) {
       coupling[ci[k]] -= w[k] * slots[cj[k]];
@@ -331,25 +426,28 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
       if (!is_free[i]) {
         q[i] = 0.0;
         out[i] = 0.0;
-        coupling[i] = 0.0;
+        coupling[order[i]] = 0.0;
         continue;
       }
-      double s = (e[i] * v[i] + shift[i] * slots[i] + coupling[i]) * inv_d[i];
-      coupling[i] = 0.0;
+      double s = (e[i] * v[i] + shift[i] * t[i] + coupling[order[i]]) * inv_d[i];
+      coupling[order[i]] = 0.0;
       for (long k = lptr[i]; k < lptr[i + 1]; k++) s -= lval[k] * q[lcol[k]];
       q[i] = s;
-      out[i] = e[i] * (slots[i] + q[i]);
+      out[i] = e[i] * (t[i] + q[i]);
       dot += v[i] * out[i];
     }
     *solve_ns += since(t0);
     return dot;
   };
-  auto solution = [&]() { backward(yhat.data(), e.data(), x); };    // x = W^-T E yhat
-  auto true_residual = [&]() {    // ||b - A x||^2 over all ranks
-    exchange.product(x, q.data());
+  auto solution = [&]() {    // x = W^-T E yhat, in LAMMPS's order
+    backward(yhat.data(), e.data(), xo.data());
+    for (long i = 0; i < n; i++) x[order[i]] = xo[i];
+  };
+  auto true_residual = [&]() {    // ||b - A x||^2 over all ranks (LAMMPS's order)
+    exchange.product(x, u.data());
     double rr = 0.0;
     for (long s = 0; s < n; s++) {
-      const double rs = is_free[s] ? b[s] - q[s] : 0.0;
+      const double rs = free_[s] ? b[s] - u[s] : 0.0;
       rr += rs * rs;
     }
     exchange.allsum(&rr, 1);
@@ -357,21 +455,22 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   };
 
   // yhat0 = E^-1 W^T x0 (W^T x0 = D' x0 + L^T x0); bhat = E W^-1 b
-  for (long s = 0; s < n; s++) u[s] = is_free[s] ? d[s] * x[s] : 0.0;
+  for (long i = 0; i < n; i++) xo[i] = is_free[i] ? x[order[i]] : 0.0;
+  for (long i = 0; i < n; i++) u[i] = d[i] * xo[i];
   for (long i = 0; i < n; i++)
     if (is_free[i])
-      for (long k = lower_ptr_[i]; k < lower_ptr_[i + 1]; k++) u[lower_col_[k]] += lower_val_[k] * x[i];
-  for (long s = 0; s < n; s++) yhat[s] = is_free[s] ? u[s] / e[s] : 0.0;
-  for (long s = 0; s < n; s++) r[s] = is_free[s] ? b[s] : 0.0;
+      for (long k = lower_ptr_[i]; k < lower_ptr_[i + 1]; k++) u[lower_col_[k]] += lower_val_[k] * xo[i];
+  for (long i = 0; i < n; i++) yhat[i] = is_free[i] ? u[i] / e[i] : 0.0;
+  for (long i = 0; i < n; i++) r[i] = is_free[i] ? b[order[i]] : 0.0;
   forward(r.data(), u.data());
-  for (long s = 0; s < n; s++) bhat[s] = e[s] * u[s];
+  for (long i = 0; i < n; i++) bhat[i] = e[i] * u[i];
   hat_product(yhat.data(), p.data());
   double sums[3] = {0.0, 0.0, 0.0};
-  for (long s = 0; s < n; s++) {
-    r[s] = bhat[s] - p[s];
-    sums[0] += r[s] * r[s];
-    sums[1] += (is_free[s] ? b[s] * b[s] : 0.0);
-    sums[2] += bhat[s] * bhat[s];
+  for (long i = 0; i < n; i++) {
+    r[i] = bhat[i] - p[i];
+    sums[0] += r[i] * r[i];
+    sums[1] += (is_free[i] ? b[order[i]] * b[order[i]] : 0.0);
+    sums[2] += bhat[i] * bhat[i];
   }
   exchange.allsum(sums, 3);
   double rr = sums[0];
@@ -412,15 +511,15 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
     }
     const double alpha = rr / pq;
     double next = 0.0;
-    for (long s = 0; s < n; s++) {
-      yhat[s] += alpha * p[s];
-      r[s] -= alpha * ap[s];
-      next += r[s] * r[s];
+    for (long i = 0; i < n; i++) {
+      yhat[i] += alpha * p[i];
+      r[i] -= alpha * ap[i];
+      next += r[i] * r[i];
     }
     exchange.allsum(&next, 1);
     const double beta = next / rr;
     rr = next;
-    for (long s = 0; s < n; s++) p[s] = r[s] + beta * p[s];
+    for (long i = 0; i < n; i++) p[i] = r[i] + beta * p[i];
     (*iterations)++;
   }
   solution();

@@ -79,20 +79,33 @@ class LocalPreconditioner {
  private:
   /* Whether the contacts and free rows are those the kept pattern was built from. */
   bool same_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal, const unsigned char *is_free) const;
-  /* The positions of the block's strictly lower triangle and its transpose (values apart). */
+  /* The preconditioner's row order (order_: row -> LAMMPS's slot, rank_ its inverse):
+     LAMMPS's, or (by_levels) breadth-first levels from the block's boundary rows. */
+  void order_rows(long m, const int64_t *ci, const int64_t *cj, const double *w, long nlocal,
+                  const unsigned char *is_free, const double *diagonal, bool by_levels);
+  /* apply() on vectors already in the preconditioner's row order. */
+  void apply_ordered(const double *r, double *z) const;
+  /* The positions of the block's strictly lower triangle and its transpose (values apart), in
+     the row order of order_rows. */
   void build_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal, const unsigned char *is_free);
 
   int kind_ = JACOBI;
   long n_ = 0;
   // the pattern's key (the contacts it was built from; free_ is part of it) and its maps
   bool pattern_valid_ = false;
+  int pattern_kind_ = -1;                // the kind the pattern (and its row order) was built for
+  std::vector<int> order_, rank_;        // row -> LAMMPS's own slot, and back
+  bool identity_order_ = true;
+  std::vector<unsigned char> pfree_;     // free rows, in the preconditioner's order
+  std::vector<double> pdiag_;            // the full diagonal, in that order
+  std::vector<int> work_lo_, work_hi_, work_contact_;
+  mutable std::vector<double> apply_r_, apply_z_;
   long pattern_builds_ = 0;
   std::vector<int64_t> pattern_i_, pattern_j_;
-  std::vector<long> contact_lower_;      // per contact: its entry of L, or -1 (outside the block)
-  std::vector<long> contact_upper_row_;  // per contact in the block: its smaller end, else -1
+  std::vector<int> contact_lower_;       // per contact: its entry of L, or -1 (outside the block)
   std::vector<long> upper_ptr_;          // L^T (CSR rows, columns ascending)
   std::vector<int> upper_col_;
-  std::vector<long> lower_to_upper_;     // per entry of L: its position in L^T
+  std::vector<int> lower_to_upper_;     // per entry of L: its position in L^T
   std::vector<double> lower_scaled_, upper_scaled_;   // DIC/MDIC: W's rows / columns times 1 / d'
   double final_rr_ = -1.0, final_bb_ = 0.0;
   std::vector<unsigned char> free_;
@@ -107,7 +120,7 @@ class LocalPreconditioner {
   std::vector<int> work_col_;
   std::vector<double> work_val_;
   // eisenstat_cg's work vectors, kept between solves (grown with the graph, never shrunk)
-  std::vector<double> cg_e_, cg_shift_, cg_u_, cg_yhat_, cg_r_, cg_p_, cg_q_, cg_ap_, cg_bhat_, cg_slots_,
+  std::vector<double> cg_e_, cg_shift_, cg_u_, cg_yhat_, cg_r_, cg_p_, cg_q_, cg_ap_, cg_bhat_, cg_t_, cg_x_, cg_slots_,
       cg_coupling_;
   std::vector<long> cg_cross_;
 };
