@@ -1058,7 +1058,8 @@ class FieldComm:
             0 converged, 1 iteration cap, 2 not SPD.
         stats : dict
             iterations, reductions, reduced (doubles), resets (pivots reset), and this rank's
-            seconds in setup, precondition, product (without exchanges), exchange, reduce, total.
+            seconds in setup, precondition, product (without exchanges), exchange, reduce, total;
+            pattern_builds: how often this preconditioner's sparsity pattern was built so far.
         residual : float
             The true relative residual of x.
         """
@@ -1068,7 +1069,7 @@ class FieldComm:
         mask = np.ascontiguousarray(free, dtype=np.uint8)
         arrays = [self._checked(np.ascontiguousarray(a, dtype=float)) for a in (w, extra, diagonal, b)]
         x = np.array(x0, dtype=float)
-        stats, residual = np.zeros(10, dtype=np.int64), np.zeros(1)
+        stats, residual = np.zeros(11, dtype=np.int64), np.zeros(1)
         status = self._pcg(self._handle, self._id, len(i), i.ctypes.data, j.ctypes.data, arrays[0].ctypes.data,
                            len(mask), nslots, mask.ctypes.data, arrays[1].ctypes.data, arrays[2].ctypes.data,
                            arrays[3].ctypes.data, x.ctypes.data, float(rtol), int(maxiter),
@@ -1077,7 +1078,8 @@ class FieldComm:
         if status == -1:
             raise RuntimeError("fix SINTER/COMM is missing")
         counts = dict(zip(("iterations", "reductions", "reduced", "resets"), (int(s) for s in stats[:4])))
-        counts.update(zip(("setup", "precondition", "product", "exchange", "reduce", "total"), stats[4:] * 1e-9))
+        counts.update(zip(("setup", "precondition", "product", "exchange", "reduce", "total"), stats[4:10] * 1e-9))
+        counts["pattern_builds"] = int(stats[10])
         return x, int(status), counts, float(residual[0])
 
     def components(self, i, j, connected, n: int) -> tuple[int, np.ndarray]:

@@ -226,7 +226,8 @@ extern "C" void sinter_contact_sum(long m, const int64_t *i, const int64_t *j, c
    own row (all ranks' contacts + extra); b, x (x0 in, solution out) per own atom. stats: 0
    iterations, 1 reductions, 2 doubles reduced, 3 pivots reset, then nanoseconds of this rank in
    4 preconditioner set-up, 5 its applications, 6 products without their exchanges, 7 ghost
-   exchanges, 8 reductions, 9 the whole call. Returns 0 (converged), 1 (maxiter reached: x is the last iterate),
+   exchanges, 8 reductions, 9 the whole call; 10 how often this kind's sparsity pattern has
+   been built so far (a solve on the last one's contacts and free rows reuses it). Returns 0 (converged), 1 (maxiter reached: x is the last iterate),
    2 (p.Ap <= 0: not SPD), -1 (no such fix), -2 (unknown preconditioner). */
 extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, const int64_t *ci,
                                          const int64_t *cj, const double *w, long nlocal, long nslots,
@@ -303,9 +304,10 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   for (long s = 0; s < nlocal; s++) if (!is_free[s]) x[s] = 0.0;
   auto report = [&](long iterations, double rr, double bb) {
     *residual = bb > 0.0 ? std::sqrt(rr / bb) : 0.0;
-    const long values[10] = {iterations, reductions, reduced, resets, setup_ns, apply_ns,
-                             product_ns - exchange_ns, exchange_ns, reduce_ns, since(t_setup)};
-    std::copy(values, values + 10, stats);
+    const long values[11] = {iterations, reductions, reduced, resets, setup_ns, apply_ns,
+                             product_ns - exchange_ns, exchange_ns, reduce_ns, since(t_setup),
+                             precond.pattern_builds()};
+    std::copy(values, values + 11, stats);
   };
   if (preconditioner == SinterPrecond::DIC || preconditioner == SinterPrecond::MDIC) {    // Eisenstat's form
     auto exchange = [&](double *v, bool back) {
@@ -323,6 +325,7 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     comm.reverse = [&](double *v) { exchange(v, true); };
     comm.allsum = allsum;
     comm.product = apply;
+    comm.local = !ghosts_read;
     long iterations = 0;
     const int status = precond.eisenstat_cg(m, ci, cj, w, nslots, diagonal, b, x, rtol, maxiter, comm,
                                             &iterations, &apply_ns, &product_ns);
@@ -406,7 +409,7 @@ extern "C" int sinter_pcg(void *handle, const char *id, long m, const int64_t *c
                           const double *extra, const double *diagonal, const double *b, double *x,
                           double rtol, long maxiter, long *stats, double *residual)
 {
-  long all[10];
+  long all[11];
   const int status = sinter_pcg_preconditioned(handle, id, m, ci, cj, w, nlocal, nslots, is_free, extra, diagonal,
                                                b, x, rtol, maxiter, SinterPrecond::JACOBI, 1.0, all, residual);
   std::copy(all, all + 3, stats);

@@ -364,6 +364,7 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
     e[i] = is_free[i] ? std::sqrt(d[i]) : 0.0;
     shift[i] = is_free[i] ? diagonal[order[i]] - 2.0 * d[i] : 0.0;
   }
+  const bool local = exchange.local;    // no exchange, no contact to a ghost slot: C t = 0
   std::vector<long> &cross = cg_cross_;    // contacts to ghost slots: the couplings W does not hold
   cross.clear();
   for (long k = 0; k < m; k++)
@@ -409,16 +410,18 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   auto hat_product = [&](const double *v, double *out) {
     backward(v, e.data(), t.data());
     auto t0 = Clock::now();
-    for (long i = 0; i < n; i++) slots[order[i]] = t[i];    // other ranks' cross contacts read them too
-    exchange.forward(slots.data());
-    for (long k : cross) {
-      coupling[ci[k]] -= w[k] * slots[cj[k]];
-      coupling[cj[k]] -= w[k] * slots[ci[k]];
+    if (!local) {
+      for (long i = 0; i < n; i++) slots[order[i]] = t[i];    // other ranks' cross contacts read them too
+      exchange.forward(slots.data());
+      for (long k : cross) {
+        coupling[ci[k]] -= w[k] * slots[cj[k]];
+        coupling[cj[k]] -= w[k] * slots[ci[k]];
+      }
+      exchange.reverse(coupling.data());
+      // every ghost slot cleared, not only the contacts' ends: LAMMPS's reverse communication
+      // relays corner ghosts through other ghost slots, which keep what they relayed
+      std::fill(coupling.begin() + n, coupling.end(), 0.0);
     }
-    exchange.reverse(coupling.data());
-    // every ghost slot cleared, not only the contacts' ends: LAMMPS's reverse communication
-    // relays corner ghosts through other ghost slots, which keep what they relayed
-    std::fill(coupling.begin() + n, coupling.end(), 0.0);
     *rest_ns += since(t0);
     t0 = Clock::now();
     double dot = 0.0;
@@ -426,11 +429,15 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
       if (!is_free[i]) {
         q[i] = 0.0;
         out[i] = 0.0;
-        coupling[order[i]] = 0.0;
+        if (!local) coupling[order[i]] = 0.0;
         continue;
       }
-      double s = (e[i] * v[i] + shift[i] * t[i] + coupling[order[i]]) * inv_d[i];
-      coupling[order[i]] = 0.0;
+      double s = e[i] * v[i] + shift[i] * t[i];
+      if (!local) {
+        s += coupling[order[i]];
+        coupling[order[i]] = 0.0;
+      }
+      s *= inv_d[i];
       for (long k = lptr[i]; k < lptr[i + 1]; k++) s -= lval[k] * q[lcol[k]];
       q[i] = s;
       out[i] = e[i] * (t[i] + q[i]);

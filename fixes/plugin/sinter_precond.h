@@ -49,6 +49,9 @@ struct Exchange {
   std::function<void(double *)> forward, reverse;
   std::function<void(double *, int)> allsum;
   std::function<void(const double *, double *)> product;
+  /* One rank, and no contact reaches a ghost slot: forward and reverse are no-ops and there
+     are no couplings to ghost slots (the CG may skip what only feeds them). */
+  bool local = false;
 };
 
 class LocalPreconditioner {
