@@ -6,7 +6,7 @@ Syntax (keywords in any order)::
         sigma S1 [S2 ...] absorption a [solver cg|direct|sweep] [sigma_law LAW ...]
     fix ID group sinter/electric model kirchhoff anode WALL cathode WALL current I|voltage V &
         sigma S1 [S2 ...] [absorption a] [solver cg|direct] [film RF]
-    (either model) [preconditioner jacobi|ic0|mic0|dic|mdic]
+    (either model) [preconditioner jacobi|ic0|mic0|dic|mdic] [rtol R]
 
 WALL is the ID of a ``fix wall/gran``, ``wall/gran/region`` or ``wall/gran/soften`` of the
 script, given the ``contacts`` keyword (that is how the particles touching it are known).
@@ -28,7 +28,11 @@ RF/(pi a^2). ``preconditioner`` (solver cg): that of the distributed CG on each 
 (fixes/plugin/sinter_precond.h): its diagonal, its incomplete Cholesky factor IC(0), the
 modified one, or the diagonal-only incomplete factor, plain or modified; default mdic
 (fixes.distributed.DEFAULT_PRECONDITIONER),
-the fastest at the benches' tolerance (coupler/bench/current.py). Per-atom fields: d_current (J, or the current through a particle in
+the fastest at the benches' tolerance (coupler/bench/current.py). ``rtol`` (solver cg): the
+CG's target ||b - A x|| <= R ||b||, b the pinned particles' currents through their contacts (zohdi)
+or the anode's conductances (kirchhoff's unit problem); default 1e-12, near round-off, so that
+warm starts, not a loose tolerance, buy the speed and 1, 2 and 4 ranks agree to 1e-10. It is a
+solver setting only (docs/profile_fields.md, CG: iterations against R). Per-atom fields: d_current (J, or the current through a particle in
 A for kirchhoff), d_joule (W), d_potential (kirchhoff, V).
 """
 from __future__ import annotations
@@ -72,6 +76,8 @@ class ElectricParams:
         Linear solver (sweep: the paper's eq 43).
     preconditioner : {"jacobi", "ic0", "mic0", "dic", "mdic"}
         The distributed CG's preconditioner (solver cg).
+    rtol : float
+        The CG's relative residual target ||b - A x|| / ||b|| (solver cg; dimensionless).
     sigma_law : tuple
         ("constant",) | ("sigmoid", theta_ref in K, K1, gamma1) | ("table", T in K, factor).
     circuit : bool
@@ -92,6 +98,7 @@ class ElectricParams:
     absorption: float | None = None
     solver: str = "cg"
     preconditioner: str = DEFAULT_PRECONDITIONER
+    rtol: float = 1e-12
     sigma_law: tuple = ("constant",)
     circuit: bool = True
     materials: list | None = None
@@ -189,6 +196,8 @@ class ElectricFix(SinterFix):
                         raise kw.error(f"material {m.name} has no electrical_resistivity")
             elif word == "preconditioner":
                 p.preconditioner = kw.choice("preconditioner", PRECONDITIONERS)
+            elif word == "rtol":
+                p.rtol = kw.float("rtol", 0.0, 0.1, low_open=True)
             elif word == "absorption":
                 p.absorption = kw.float("absorption", 0.0, 1.0)
             elif word == "solver":
@@ -215,7 +224,7 @@ class ElectricFix(SinterFix):
     def init(self) -> None:
         if self.model == "kirchhoff":
             self.fields = ("current", "joule", "potential")
-        self.solver_settings = SolverSettings(method="direct" if self.solver == "direct" else "cg")
+        self.solver_settings = SolverSettings(method="direct" if self.solver == "direct" else "cg", rtol=self.rtol)
         self.patterns = PatternCache()   # the sparsity pattern of the last graph's system
         self.preconditioner = self.params.preconditioner   # compiled, built per solve (sinter_precond.h)
         self.clusters = {}               # the last cluster search, reused while no contact changes
@@ -358,7 +367,7 @@ class ElectricFix(SinterFix):
         own = g.own
         if self.model == "zohdi":
             res = zohdi_current_local(g, area, [(touching[w].index, J) for w, J in self.electrodes],
-                                      closed=self.circuit, x0=np.array(eng.field("current")),
+                                      closed=self.circuit, x0=np.array(eng.field("current")), rtol=self.rtol,
                                       preconditioner=self.preconditioner, patterns=self.patterns,
                                       memo=self.clusters)
             if res.open_circuit:
@@ -375,7 +384,7 @@ class ElectricFix(SinterFix):
                 g, electric.holm_conductance(sigma[g.i], sigma[g.j], a),
                 anode.index, self._electrode(sigma[anode.index], a_anode, area_anode),
                 cathode.index, self._electrode(sigma[cathode.index], a_cathode, area_cathode),
-                total_current=self.total_current, voltage=self.voltage, x0=warm,
+                total_current=self.total_current, voltage=self.voltage, x0=warm, rtol=self.rtol,
                 preconditioner=self.preconditioner, patterns=self.patterns, memo=self.clusters)
             self.applied = res.voltage
             self.resistance = res.resistance

@@ -173,6 +173,7 @@ CASES = {
     "electric-twice": (ELECTRIC.replace("current all", "current2 all"), E + [ELECTRIC], [], "second sinter/electric"),
     "electric-solver-unknown": (ELECTRIC + " solver magic", T, [THERMAL], "solver"),
     "electric-preconditioner-unknown": (ELECTRIC + " preconditioner amg", T, [THERMAL], "preconditioner"),
+    "electric-rtol-zero": (ELECTRIC + " rtol 0", T, [THERMAL], "rtol"),
     "electric-circuit-unknown": (ELECTRIC + " circuit maybe", T, [THERMAL], "circuit"),
     "electric-sigma-law-unknown": (ELECTRIC + " sigma_law wild", T, [THERMAL], "sigma_law"),
     "electric-sigma-law-table-odd": (ELECTRIC + " sigma_law table 300 1 400", T, [THERMAL], "pairs"),
