@@ -307,7 +307,9 @@ def pcg(op: RowLaplacian, b, x0=None, preconditioner: BlockPreconditioner | str 
         rank's own block, its diagonal, its incomplete Cholesky factor IC(0), the modified one
         MIC(0) relaxed by MIC_RELAXATION, or the diagonal-only D-ILU, plain or modified as
         MIC(0) (DIC, MDIC: CG in Eisenstat's form, an iteration for the cost of a Jacobi one;
-        fixes/plugin/sinter_precond.h), built in the plugin once per solve.
+        fixes/plugin/sinter_precond.h), built in the plugin: its sparsity pattern (and DIC's and
+        MDIC's row order) kept while the contacts and free rows stay the same, its values and
+        pivots from this matrix at every solve (never a lagged factor).
     rtol : float
         Target ||b - A x|| / ||b|| over all ranks.
     maxiter : int, optional
@@ -328,16 +330,6 @@ def pcg(op: RowLaplacian, b, x0=None, preconditioner: BlockPreconditioner | str 
     x = np.zeros(g.nlocal) if x0 is None else np.where(free, np.asarray(x0, dtype=float), 0.0)
     compiled = preconditioner is None or isinstance(preconditioner, str)
     name = "jacobi" if preconditioner is None else preconditioner
-    if compiled:
-        inverse_diagonal = np.divide(1.0, op.diagonal, out=np.zeros(g.nlocal), where=free & (op.diagonal > 0))
-
-        def apply(r):
-            return r * inverse_diagonal
-    else:
-        preconditioner.prepare(op)
-
-        def apply(r):
-            return preconditioner(r, op)
     if maxiter is None:
         maxiter = max(100, 10 * int(g.allmax(float(np.count_nonzero(free)))))
     if compiled and hasattr(g, "compiled_pcg"):   # the same iteration, in the plugin
@@ -351,6 +343,16 @@ def pcg(op: RowLaplacian, b, x0=None, preconditioner: BlockPreconditioner | str 
         return PCGResult(x, iterations, residual)
     if name != "jacobi" and compiled:
         raise ValueError(f"preconditioner {name} needs the plugin's compiled CG (a LocalGraph with compiled_pcg)")
+    if compiled:
+        inverse_diagonal = np.divide(1.0, op.diagonal, out=np.zeros(g.nlocal), where=free & (op.diagonal > 0))
+
+        def apply(r):
+            return r * inverse_diagonal
+    else:
+        preconditioner.prepare(op)
+
+        def apply(r):
+            return preconditioner(r, op)
     r = b - op(x)
     z = apply(r)
     rz, bb, rr = g.allsum([_dot(r, z), _dot(b, b), _dot(r, r)])

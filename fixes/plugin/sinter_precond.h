@@ -30,6 +30,20 @@
      (a_ik + omega sum_{j > k, j != i} a_kj), so that W D'^-1 W^T has A's row sums at omega = 1;
      run in Eisenstat's form as DIC. A pivot below a tenth of the row's diagonal is reset to it.
 
+   Row order (DIC, MDIC): breadth-first levels over the block's contacts from its boundary rows
+   (rows whose diagonal exceeds their couplings inside the block: next to a held particle, a
+   ghost atom, an electrode or capacity term), LAMMPS's order within a level. A diagonal-only
+   factor carries the field along its order; started where the field is fixed it needs fewer
+   iterations than in LAMMPS's own order (bench current's beds: 25 instead of 30 at 1e4, 20
+   instead of 23 at 1e3). Any order gives an SPD M, so the rank-count agreement is unchanged.
+   IC0 and MIC0 keep LAMMPS's order.
+
+   Kept between solves, per preconditioner kind: the block's sparsity pattern (L, L^T, where each
+   contact's weight goes) and the row order, while the contacts (both ends, in order) and the
+   free rows are the same as at the last build; the values, pivots and scaled triangles are
+   computed from the current matrix at every solve, so the factor is always this matrix's
+   (nothing lagged: a kept pattern changes only the cost, never the iterates).
+
    Units: whatever the system's (S, W/K or m^2): the preconditioner is dimensionless in use. */
 #ifndef SINTER_PRECOND_H
 #define SINTER_PRECOND_H
@@ -57,8 +71,9 @@ struct Exchange {
 class LocalPreconditioner {
  public:
   /* Build from this rank's contacts (ci own, cj own or ghost slot, weights w), the free mask of
-     the nlocal own rows and their full diagonal. Returns the number of pivots that had to be
-     reset (see MIC0), or -1 for an unknown kind. */
+     the nlocal own rows and their full diagonal (the pattern and row order reused when ci, cj
+     and the mask equal the last build's). Returns the number of pivots that had to be reset
+     (see MIC0), or -1 for an unknown kind. */
   long build(int kind, double omega, long m, const int64_t *ci, const int64_t *cj, const double *w,
              long nlocal, const unsigned char *is_free, const double *diagonal);
   /* z = M^-1 r on the nlocal own rows (zero outside the free rows). */
