@@ -50,29 +50,31 @@ void LocalPreconditioner::order_rows(long m, const int64_t *ci, const int64_t *c
         adj[fill[ci[k]]++] = (int) cj[k];
         adj[fill[cj[k]]++] = (int) ci[k];
       }
-    std::vector<long> &level = work_at_upper_;
+    std::vector<long> &level = work_at_upper_, &queue = work_at_lower_;
     level.assign(nlocal, -1);
+    queue.resize(nlocal);
     long placed = 0;
     for (long s = 0; s < nlocal; s++)
       if (is_free[s] && diagonal[s] - inner[s] > 1e-12 * diagonal[s]) {
         level[s] = 0;
-        order_[placed++] = (int) s;
+        queue[placed++] = s;
       }
-    // the queue is order_ itself: each level is appended in the order of the previous one;
-    // rows of one level are then sorted by LAMMPS's index
-    for (long head = 0, start = 0, lv = 0; start < placed; lv++) {
-      const long end = placed;
-      std::sort(order_.begin() + start, order_.begin() + end);
-      for (head = start; head < end; head++)
-        for (long q = ptr[order_[head]]; q < ptr[order_[head] + 1]; q++)
-          if (level[adj[q]] < 0) {
-            level[adj[q]] = lv + 1;
-            order_[placed++] = adj[q];
-          }
-      start = end;
+    long deepest = 0;
+    for (long head = 0; head < placed; head++) {
+      const long s = queue[head];
+      deepest = level[s];
+      for (long q = ptr[s]; q < ptr[s + 1]; q++)
+        if (level[adj[q]] < 0) {
+          level[adj[q]] = level[s] + 1;
+          queue[placed++] = adj[q];
+        }
     }
-    for (long s = 0; s < nlocal; s++)
-      if (level[s] < 0) order_[placed++] = (int) s;
+    // rows by level (unreached and held rows last), LAMMPS's order within a level: a counting sort
+    std::vector<long> &start = work_fill_;
+    start.assign(deepest + 3, 0);
+    for (long s = 0; s < nlocal; s++) start[(level[s] < 0 ? deepest + 1 : level[s]) + 1]++;
+    for (long l = 0; l + 1 < (long) start.size(); l++) start[l + 1] += start[l];
+    for (long s = 0; s < nlocal; s++) order_[start[level[s] < 0 ? deepest + 1 : level[s]]++] = (int) s;
   }
   for (long s = 0; s < nlocal; s++) rank_[order_[s]] = (int) s;
   identity_order_ = true;
