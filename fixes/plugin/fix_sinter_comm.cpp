@@ -266,7 +266,8 @@ extern "C" int sinter_contacts_same(void *handle, const char *id, const int64_t 
    own row (all ranks' contacts + extra); b, x (x0 in, solution out) per own atom. stats: 0
    iterations, 1 reductions, 2 doubles reduced, 3 pivots reset, then nanoseconds of this rank in
    4 preconditioner set-up, 5 its applications, 6 products without their exchanges, 7 ghost
-   exchanges, 8 reductions, 9 the whole call. Returns 0 (converged), 1 (maxiter reached: x is the last iterate),
+   exchanges, 8 reductions, 9 the whole call; 10 how often this kind's sparsity pattern has
+   been built so far (a solve on the last one's contacts and free rows reuses it). Returns 0 (converged), 1 (maxiter reached: x is the last iterate),
    2 (p.Ap <= 0: not SPD), -1 (no such fix), -2 (unknown preconditioner). */
 extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, const int64_t *ci,
                                          const int64_t *cj, const double *w, long nlocal, long nslots,
@@ -284,7 +285,12 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   };
   long setup_ns = 0, apply_ns = 0, product_ns = 0, exchange_ns = 0, reduce_ns = 0;
   auto t_setup = Clock::now();
-  SinterPrecond::LocalPreconditioner &precond = fix->preconditioner;
+  if (preconditioner < SinterPrecond::JACOBI || preconditioner > SinterPrecond::MDIC) return -2;
+  SinterPrecond::LocalPreconditioner &precond = fix->preconditioners[preconditioner];
+  // on one rank with no contact reaching a ghost slot, no ghost value is ever read and every
+  // ghost row of a product is zero: the forward and reverse exchanges would change nothing
+  bool ghosts_read = lmp->comm->nprocs > 1;
+  for (long k = 0; k < m && !ghosts_read; k++) ghosts_read = cj[k] >= nlocal || ci[k] >= nlocal;
   const long resets = precond.build(preconditioner, omega, m, ci, cj, w, nlocal, is_free, diagonal);
   if (resets < 0) return -2;
   setup_ns = since(t_setup);
@@ -307,9 +313,11 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     auto t0 = Clock::now();
     for (long s = 0; s < nlocal; s++) slots[s] = is_free[s] ? v[s] : 0.0;
     fix->vector_data = slots.data();
-    fix->exchanges++;
     auto t1 = Clock::now();
-    lmp->comm->forward_comm(fix);
+    if (ghosts_read) {
+      fix->exchanges++;
+      lmp->comm->forward_comm(fix);
+    }
     exchange_ns += since(t1);
     std::fill(product.begin(), product.end(), 0.0);
     for (long k = 0; k < m; k++) {
@@ -318,9 +326,11 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
       product[cj[k]] -= flow;
     }
     fix->vector_data = product.data();
-    fix->exchanges++;
     t1 = Clock::now();
-    lmp->comm->reverse_comm(fix);
+    if (ghosts_read) {
+      fix->exchanges++;
+      lmp->comm->reverse_comm(fix);
+    }
     exchange_ns += since(t1);
     fix->vector_data = nullptr;
     for (long s = 0; s < nlocal; s++) out[s] = is_free[s] ? product[s] + extra[s] * slots[s] : 0.0;
@@ -334,12 +344,14 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   for (long s = 0; s < nlocal; s++) if (!is_free[s]) x[s] = 0.0;
   auto report = [&](long iterations, double rr, double bb) {
     *residual = bb > 0.0 ? std::sqrt(rr / bb) : 0.0;
-    const long values[10] = {iterations, reductions, reduced, resets, setup_ns, apply_ns,
-                             product_ns - exchange_ns, exchange_ns, reduce_ns, since(t_setup)};
-    std::copy(values, values + 10, stats);
+    const long values[11] = {iterations, reductions, reduced, resets, setup_ns, apply_ns,
+                             product_ns - exchange_ns, exchange_ns, reduce_ns, since(t_setup),
+                             precond.pattern_builds()};
+    std::copy(values, values + 11, stats);
   };
   if (preconditioner == SinterPrecond::DIC || preconditioner == SinterPrecond::MDIC) {    // Eisenstat's form
     auto exchange = [&](double *v, bool back) {
+      if (!ghosts_read) return;
       fix->vector_data = v;
       fix->exchanges++;
       auto t1 = Clock::now();
@@ -353,9 +365,14 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     comm.reverse = [&](double *v) { exchange(v, true); };
     comm.allsum = allsum;
     comm.product = apply;
+    comm.local = !ghosts_read;
     long iterations = 0;
     const int status = precond.eisenstat_cg(m, ci, cj, w, nslots, diagonal, b, x, rtol, maxiter, comm,
                                             &iterations, &apply_ns, &product_ns);
+    if (precond.final_residual_sq() >= 0.0) {    // converged: its check was on the answer's true residual
+      report(iterations, precond.final_residual_sq(), precond.final_rhs_sq());
+      return status;
+    }
     apply(x, ap.data());    // the true residual of the answer
     double sums[2] = {0.0, 0.0};
     for (long s = 0; s < nlocal; s++) {
@@ -432,7 +449,7 @@ extern "C" int sinter_pcg(void *handle, const char *id, long m, const int64_t *c
                           const double *extra, const double *diagonal, const double *b, double *x,
                           double rtol, long maxiter, long *stats, double *residual)
 {
-  long all[10];
+  long all[11];
   const int status = sinter_pcg_preconditioned(handle, id, m, ci, cj, w, nlocal, nslots, is_free, extra, diagonal,
                                                b, x, rtol, maxiter, SinterPrecond::JACOBI, 1.0, all, residual);
   std::copy(all, all + 3, stats);
