@@ -11,6 +11,7 @@ Units are those of the script (the paper's scene uses ``units si``).
 """
 from __future__ import annotations
 
+import ctypes
 import itertools
 import re
 from dataclasses import dataclass, field
@@ -178,6 +179,9 @@ class Engine:
         # sorts atoms only inside one): dropped at every command, never kept during one (the
         # per-step callbacks run inside `run`)
         self._views: dict = {}
+        self._arrays: dict = {}   # (name, ghosts) -> (data address, count, view), see atoms()
+        self._state: dict = {}    # step, time, dt, nlocal, ... between two commands (_kept)
+        self._extract_address = None
         self._commanding = 0
         self._contact_computes = False
         self._restored: Checkpoint | None = None
@@ -229,6 +233,7 @@ class Engine:
             MPIAbortException): the other ranks do not know, the caller must stop every rank.
         """
         self._views.clear()
+        self._state.clear()
         self._commanding += 1
         try:
             self._lmp.command(line)
@@ -239,8 +244,10 @@ class Engine:
         finally:
             self._commanding -= 1
             self._views.clear()
+            self._state.clear()
         if _READ_RESTART.match(line):
             self._settle_unrestored_pair_settings()
+            self._state.clear()
         if re.match(r"\s*(fix|unfix)\s", line):
             # a style given through a variable (``fix platen all ${contact_wall} ...``, as the
             # scenes do) is seen only after LAMMPS's substitution: without it such a wall's
@@ -408,16 +415,26 @@ class Engine:
         return out
 
     # ---- global state ---------------------------------------------------------------
+    def _kept(self, name: str, read):
+        """A scalar of LAMMPS's state, read once between two LAMMPS commands (only a command
+        changes it; never kept during one: the per-step callbacks run inside `run`)."""
+        value = self._state.get(name)
+        if value is None:
+            value = read()
+            if not self._commanding:
+                self._state[name] = value
+        return value
+
     @property
     def step(self) -> int:
-        return int(self._lmp.extract_global("ntimestep"))
+        return self._kept("step", lambda: int(self._lmp.extract_global("ntimestep")))
 
     @property
     def time(self) -> float:
         """Simulated time (s) at the current step."""
-        return float(self._lmp.extract_global("atime")) + (
+        return self._kept("time", lambda: float(self._lmp.extract_global("atime")) + (
             self.step - int(self._lmp.extract_global("atimestep"))
-        ) * self.dt
+        ) * self.dt)
 
     def force_timeout(self) -> None:
         """Stop the LAMMPS run in progress after its current step (LAMMPS's own timeout flag;
@@ -437,19 +454,19 @@ class Engine:
 
     @property
     def dt(self) -> float:
-        return float(self._lmp.extract_global("dt"))
+        return self._kept("dt", lambda: float(self._lmp.extract_global("dt")))
 
     @property
     def nlocal(self) -> int:
-        return int(self._lmp.extract_setting("nlocal"))
+        return self._kept("nlocal", lambda: int(self._lmp.extract_setting("nlocal")))
 
     @property
     def nghost(self) -> int:
-        return int(self._lmp.extract_setting("nghost"))
+        return self._kept("nghost", lambda: int(self._lmp.extract_setting("nghost")))
 
     @property
     def natoms(self) -> int:
-        return int(self._lmp.get_natoms())
+        return self._kept("natoms", lambda: int(self._lmp.get_natoms()))
 
     def has_group(self, name: str) -> bool:
         """Whether a LAMMPS group exists.
@@ -635,12 +652,32 @@ class Engine:
                                             1 if arr.ndim == 1 else arr.shape[1])
         n = self.nlocal + (self.nghost if ghosts else 0)
         dtype, width = layout
-        arr = self._lmp.numpy.extract_atom(name, dtype, nelem=n, dim=width)
-        if arr is None:
-            raise KeyError(f"LAMMPS has no per-atom property '{name}'")
+        # LAMMPS keeps an array where it is until it grows it: a view made after an earlier
+        # command is valid again when the data (first row) and the count are the same
+        address = self._data_address(name, width)
+        known = self._arrays.get((name, ghosts))
+        if known is not None and known[0] == address and known[1] == n:
+            arr = known[2]
+        else:
+            arr = self._lmp.numpy.extract_atom(name, dtype, nelem=n, dim=width)
+            if arr is None:
+                raise KeyError(f"LAMMPS has no per-atom property '{name}'")
+            self._arrays[(name, ghosts)] = (address, n, arr)
         if not self._commanding:
             self._views[(name, ghosts)] = arr
         return arr
+
+    def _data_address(self, name: str, width: int) -> int | None:
+        """Where the data of per-atom property ``name`` starts (its first row for an array)."""
+        if self._extract_address is None:
+            # an own function object: the lammps module sets the shared one's restype per call
+            self._extract_address = self._lmp.lib["lammps_extract_atom"]
+            self._extract_address.restype = ctypes.c_void_p
+            self._extract_address.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
+        pointer = self._extract_address(self._lmp.lmp, name.encode())
+        if pointer and width > 1:
+            pointer = ctypes.cast(pointer, ctypes.POINTER(ctypes.c_void_p))[0]
+        return pointer
 
     def tags(self) -> np.ndarray:
         """Atom IDs of the local atoms (a view).
@@ -744,7 +781,13 @@ class Engine:
         return ids + [fid for fid in self._plugin_walls if self._lmp.has_id("fix", fid)]
 
     def _contact_state(self, action: str) -> None:
-        for fix_id in self._contact_state_fixes():
+        ids = self._contact_state_fixes()
+        comm = getattr(self, "_field_comm", None)
+        if comm is not None and ids:
+            # the plugin loaded: its fixes' own fix_modify code, without a command per fix
+            comm.contact_state(action, ids)
+            return
+        for fix_id in ids:
             self.command(f"fix_modify {fix_id} checkpoint {action}")
 
     def restore(self, cp: Checkpoint, fields: bool = True) -> None:
@@ -904,6 +947,25 @@ class Engine:
             self._field_comm.reduced_values = 0    # doubles reduced
         return self._field_comm
 
+    def neighbor_state(self) -> int | None:
+        """This rank's neighbour-state fingerprint (FieldComm.neighbor_state), or None when the
+        plugin's field communication is not set up or the pair style has no list of its own.
+        Two passes started from the same restored checkpoint, with equal fingerprints and equal
+        inputs from the sinter fixes, evolve bitwise alike (coupler/coupling/loop.py).
+
+        Returns
+        -------
+        int or None
+        """
+        comm = getattr(self, "_field_comm", None)
+        return None if comm is None else comm.neighbor_state()
+
+    @property
+    def has_neighbor_state(self) -> bool:
+        """Whether :meth:`neighbor_state` can answer (the plugin's field communication is set up;
+        it still answers None for a pair style without a list of its own)."""
+        return getattr(self, "_field_comm", None) is not None
+
     # ---- fix external ---------------------------------------------------------------
     def set_external_callback(self, fix_id: str, callback) -> None:
         """``callback(ntimestep, nlocal, tag, x, fext)``: called every step of ``fix ID
@@ -970,7 +1032,43 @@ class FieldComm:
         self._apply.restype = self._sum.restype = None
         self._apply.argtypes = self._sum.argtypes = ([ctypes.c_long] + [ctypes.c_void_p] * 4
                                                      + [ctypes.c_long, ctypes.c_void_p])
+        self._neighbor_state = lib.sinter_neighbor_state
+        self._neighbor_state.restype = ctypes.c_int
+        self._neighbor_state.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self._contact_state = lib.sinter_contact_state
+        self._contact_state.restype = ctypes.c_int
+        self._contact_state.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.POINTER(ctypes.c_char_p)]
         self._bind_kernels(lib)
+
+    def contact_state(self, action: str, fix_ids) -> None:
+        """``fix_modify ID checkpoint save|restore`` of the plugin fixes ``fix_ids``, called
+        directly (fixes/plugin/sinter_stagger_state.cpp). Collective only as the fixes are.
+
+        Parameters
+        ----------
+        action : str
+            save | restore.
+        fix_ids : sequence of str
+        """
+        import ctypes
+
+        ids = (ctypes.c_char_p * len(fix_ids))(*(f.encode() for f in fix_ids))
+        if self._contact_state(self._handle, {"save": 0, "restore": 1}[action], len(fix_ids), ids) != 0:
+            raise RuntimeError(f"contact state {action}: a fix of {list(fix_ids)} is missing or refused")
+
+    def neighbor_state(self) -> int | None:
+        """A 64-bit fingerprint of this rank's neighbour state: the pair style's list, the
+        positions of the last build, the atom and ghost order, the build and sort schedule
+        (fixes/plugin/sinter_neighbor_state.cpp). None without a pair style's own list.
+
+        Returns
+        -------
+        int or None
+        """
+        out = np.zeros(1, dtype=np.uint64)
+        if self._neighbor_state(self._handle, out.ctypes.data) != 0:
+            return None
+        return int(out[0])
 
     @staticmethod
     def _checked(values: np.ndarray) -> np.ndarray:
@@ -1094,7 +1192,8 @@ class FieldComm:
             0 converged, 1 iteration cap, 2 not SPD.
         stats : dict
             iterations, reductions, reduced (doubles), resets (pivots reset), and this rank's
-            seconds in setup, precondition, product (without exchanges), exchange, reduce, total.
+            seconds in setup, precondition, product (without exchanges), exchange, reduce, total;
+            pattern_builds: how often this preconditioner's sparsity pattern was built so far.
         residual : float
             The true relative residual of x.
         """
@@ -1104,7 +1203,7 @@ class FieldComm:
         mask = np.ascontiguousarray(free, dtype=np.uint8)
         arrays = [self._checked(np.ascontiguousarray(a, dtype=float)) for a in (w, extra, diagonal, b)]
         x = np.array(x0, dtype=float)
-        stats, residual = np.zeros(10, dtype=np.int64), np.zeros(1)
+        stats, residual = np.zeros(11, dtype=np.int64), np.zeros(1)
         status = self._pcg(self._handle, self._id, len(i), i.ctypes.data, j.ctypes.data, arrays[0].ctypes.data,
                            len(mask), nslots, mask.ctypes.data, arrays[1].ctypes.data, arrays[2].ctypes.data,
                            arrays[3].ctypes.data, x.ctypes.data, float(rtol), int(maxiter),
@@ -1113,7 +1212,8 @@ class FieldComm:
         if status == -1:
             raise RuntimeError("fix SINTER/COMM is missing")
         counts = dict(zip(("iterations", "reductions", "reduced", "resets"), (int(s) for s in stats[:4])))
-        counts.update(zip(("setup", "precondition", "product", "exchange", "reduce", "total"), stats[4:] * 1e-9))
+        counts.update(zip(("setup", "precondition", "product", "exchange", "reduce", "total"), stats[4:10] * 1e-9))
+        counts["pattern_builds"] = int(stats[10])
         return x, int(status), counts, float(residual[0])
 
     def components(self, i, j, connected, n: int) -> tuple[int, np.ndarray]:
