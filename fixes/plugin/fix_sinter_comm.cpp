@@ -334,12 +334,13 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
       return status;
     }
     apply(x, ap.data());    // the true residual of the answer
-    double sums[2] = {0.0, 0.0};
+    double rr = 0.0, bb = 0.0;
     for (long s = 0; s < nlocal; s++) {
       const double bs = is_free[s] ? b[s] : 0.0;
-      sums[0] += (bs - ap[s]) * (bs - ap[s]);
-      sums[1] += bs * bs;
+      rr += (bs - ap[s]) * (bs - ap[s]);
+      bb += bs * bs;
     }
+    double sums[2] = {rr, bb};
     allsum(sums, 2);
     report(iterations, sums[0], sums[1]);
     return status;
@@ -347,13 +348,16 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   apply(x, ap.data());
   for (long s = 0; s < nlocal; s++) r[s] = (is_free[s] ? b[s] : 0.0) - ap[s];
   precondition();
-  double sums[4] = {0.0, 0.0, 0.0, 0.0};
+  // sums accumulate in locals, copied into the reduction's buffer after the loop (a variable
+  // whose address goes to the reduction would be stored and reloaded at every element)
+  double rz0 = 0.0, bb0 = 0.0, rr0 = 0.0;
   for (long s = 0; s < nlocal; s++) {
     const double bs = is_free[s] ? b[s] : 0.0;
-    sums[0] += r[s] * z[s];
-    sums[1] += bs * bs;
-    sums[2] += r[s] * r[s];
+    rz0 += r[s] * z[s];
+    bb0 += bs * bs;
+    rr0 += r[s] * r[s];
   }
+  double sums[3] = {rz0, bb0, rr0};
   allsum(sums, 3);
   double rz = sums[0], rr = sums[2];
   const double bb = sums[1];
@@ -368,21 +372,23 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     while (rr > target) {
       if (iterations >= maxiter) { status = 1; break; }
       apply(p.data(), ap.data());
-      double pap = 0.0;
-      for (long s = 0; s < nlocal; s++) pap += p[s] * ap[s];
-      allsum(&pap, 1);
-      if (!(pap > 0.0)) { status = 2; break; }
-      const double alpha = rz / pap;
+      double pap_local = 0.0;
+      for (long s = 0; s < nlocal; s++) pap_local += p[s] * ap[s];
+      double pap[1] = {pap_local};
+      allsum(pap, 1);
+      if (!(pap[0] > 0.0)) { status = 2; break; }
+      const double alpha = rz / pap[0];
       for (long s = 0; s < nlocal; s++) {
         x[s] += alpha * p[s];
         r[s] -= alpha * ap[s];
       }
       precondition();
-      double next[2] = {0.0, 0.0};
+      double rz_local = 0.0, rr_local = 0.0;
       for (long s = 0; s < nlocal; s++) {
-        next[0] += r[s] * z[s];
-        next[1] += r[s] * r[s];
+        rz_local += r[s] * z[s];
+        rr_local += r[s] * r[s];
       }
+      double next[2] = {rz_local, rr_local};
       allsum(next, 2);
       const double beta = next[0] / rz;
       rz = next[0];
@@ -392,13 +398,14 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     }
     // the true residual of the answer, not the recurrence's
     apply(x, ap.data());
-    double fr = 0.0;
+    double fr_local = 0.0;
     for (long s = 0; s < nlocal; s++) {
       const double rs = (is_free[s] ? b[s] : 0.0) - ap[s];
-      fr += rs * rs;
+      fr_local += rs * rs;
     }
-    allsum(&fr, 1);
-    rr = fr;
+    double fr[1] = {fr_local};
+    allsum(fr, 1);
+    rr = fr[0];
   }
   report(iterations, rr, bb);
   return status;

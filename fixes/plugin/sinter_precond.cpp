@@ -459,8 +459,9 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
       const double rs = free_[s] ? b[s] - u[s] : 0.0;
       rr += rs * rs;
     }
-    exchange.allsum(&rr, 1);
-    return rr;
+    double sum[1] = {rr};
+    exchange.allsum(sum, 1);
+    return sum[0];
   };
 
   // yhat0 = E^-1 W^T x0 (W^T x0 = D' x0 + L^T x0); bhat = E W^-1 b
@@ -474,13 +475,17 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   forward(r.data(), u.data());
   for (long i = 0; i < n; i++) bhat[i] = e[i] * u[i];
   hat_product(yhat.data(), p.data());
-  double sums[3] = {0.0, 0.0, 0.0};
+  // every sum accumulates in a local (a variable whose address goes to the reduction lives in
+  // memory: a store and a reload per element, a quarter of an iteration's time) and is copied
+  // into the reduction's buffer after its loop
+  double r2 = 0.0, b2 = 0.0, bh2 = 0.0;
   for (long i = 0; i < n; i++) {
     r[i] = bhat[i] - p[i];
-    sums[0] += r[i] * r[i];
-    sums[1] += (is_free[i] ? b[order[i]] * b[order[i]] : 0.0);
-    sums[2] += bhat[i] * bhat[i];
+    r2 += r[i] * r[i];
+    b2 += (is_free[i] ? b[order[i]] * b[order[i]] : 0.0);
+    bh2 += bhat[i] * bhat[i];
   }
+  double sums[3] = {r2, b2, bh2};
   exchange.allsum(sums, 3);
   double rr = sums[0];
   const double bb = sums[1], bhat2 = sums[2];
@@ -512,22 +517,23 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
       status = 1;
       break;
     }
-    double pq = hat_product(p.data(), ap.data());
-    exchange.allsum(&pq, 1);
-    if (!(pq > 0.0)) {
+    double pq[1] = {hat_product(p.data(), ap.data())};
+    exchange.allsum(pq, 1);
+    if (!(pq[0] > 0.0)) {
       status = 2;
       break;
     }
-    const double alpha = rr / pq;
-    double next = 0.0;
+    const double alpha = rr / pq[0];
+    double r2_next = 0.0;
     for (long i = 0; i < n; i++) {
       yhat[i] += alpha * p[i];
       r[i] -= alpha * ap[i];
-      next += r[i] * r[i];
+      r2_next += r[i] * r[i];
     }
-    exchange.allsum(&next, 1);
-    const double beta = next / rr;
-    rr = next;
+    double next[1] = {r2_next};
+    exchange.allsum(next, 1);
+    const double beta = next[0] / rr;
+    rr = next[0];
     for (long i = 0; i < n; i++) p[i] = r[i] + beta * p[i];
     (*iterations)++;
   }
