@@ -82,7 +82,7 @@ def zohdi_current_local(g, area, electrodes, *, closed: bool, x0=None, rtol: flo
         touch[index, k] = 1.0
     reached = cluster_max(g, area > 0.0, touch, memo)
     needed = 2 if closed else 1
-    reaches = reached.sum(axis=1) >= needed
+    reaches = _columns(np.add, reached) >= needed
     index = np.concatenate([ix for ix, _ in electrodes]) if electrodes else np.zeros(0, dtype=np.int64)
     value = np.concatenate([np.full(len(ix), J, dtype=float) for ix, J in electrodes]) if electrodes else np.zeros(0)
     live = reaches[index]
@@ -174,8 +174,8 @@ def kirchhoff_current_local(g, conductance, anode, g_anode, cathode, g_cathode, 
     touch[anode[g_anode > 0], 0] = 1.0
     touch[cathode[g_cathode > 0], 1] = 1.0
     reached = cluster_max(g, conductance > 0.0, touch, memo)
-    reaches = reached.max(axis=1) > 0.0
-    percolating = g.allmax(float(np.any(reached.min(axis=1) > 0.0))) > 0.0
+    reaches = _columns(np.maximum, reached) > 0.0
+    percolating = g.allmax(float(np.any(_columns(np.minimum, reached) > 0.0))) > 0.0
     electrode_diagonal = (np.bincount(anode, weights=g_anode, minlength=n)
                           + np.bincount(cathode, weights=g_cathode, minlength=n)).astype(float)
     rhs = np.bincount(anode, weights=g_anode, minlength=n).astype(float)
@@ -204,6 +204,15 @@ def kirchhoff_current_local(g, conductance, anode, g_anode, cathode, g_cathode, 
     (total,) = g.allsum([np.sum(anode_current)])
     return LocalKirchhoff(potential, unit, particle_current, joule, float(total), applied, resistance,
                           int(n_floating), bool(percolating), res.iterations, res.residual)
+
+
+def _columns(ufunc, values: np.ndarray) -> np.ndarray:
+    """``ufunc.reduce(values, axis=1)`` of an (n, k) array with a few columns (k electrodes),
+    column by column: numpy's reduction over a short inner axis costs ~7x as much at 1e4 rows."""
+    out = values[:, 0].copy()
+    for c in range(1, values.shape[1]):
+        ufunc(out, values[:, c], out=out)
+    return out
 
 
 def laplacian_local(g, w, theta) -> np.ndarray:

@@ -42,6 +42,20 @@ extern "C" int sinter_cluster_max(void *handle, const char *id, long m, const in
   const int64_t *label = work.label.data();
   double *slots = work.slots.data(), *best = work.best.data();
   *passes = 0;
+  // one rank, no contact reaching a ghost slot: every cluster is local, one pass is the answer
+  // (the general loop's exchanges would bring back only the own values, and its second pass
+  // would see no change)
+  bool local = lmp->comm->nprocs == 1;
+  for (long q = 0; q < m && local; q++) local = !(connected[q] && (cj[q] >= nlocal || ci[q] >= nlocal));
+  if (local) {
+    for (long c = 0; c < k; c++) {
+      std::fill(best, best + count, 0.0);    // the indicators are non-negative
+      for (long s = 0; s < nlocal; s++) best[label[s]] = std::max(best[label[s]], values[s * k + c]);
+      for (long s = 0; s < nlocal; s++) values[s * k + c] = best[label[s]];
+    }
+    *passes = 1;
+    return 0;
+  }
   while (true) {
     int changed = 0;
     for (long c = 0; c < k; c++) {

@@ -20,8 +20,9 @@ extern "C" {
    union-find over all nslots slots (a ghost slot links the own atoms touching it); their maxima
    cross rank boundaries through the ghost slots, forward then back (max), one column at a
    time, and a max-reduction over ranks after each pass decides whether any rank still saw a
-   change: the same exchanges and reductions in the same order on every rank. *passes = the
-   passes made (= reductions; at least 1). Returns 0, or -1 (no fix SINTER/COMM `id`). */
+   change: the same exchanges and reductions in the same order on every rank. On one rank with
+   no connected contact reaching a ghost slot one pass without exchanges is the answer. *passes
+   = the passes made (= reductions; at least 1). Returns 0, or -1 (no fix SINTER/COMM `id`). */
 int sinter_cluster_max(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
                        const unsigned char *connected, long nlocal, long nslots, long k, double *values,
                        long *passes);
