@@ -409,9 +409,31 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   // t is copied into the own part of `slots` (LAMMPS's order; its ghost part filled by the
   // exchange); `coupling` is kept zero between calls (own rows read and cleared, then the
   // ghost slots)
-  auto hat_product = [&](const double *v, double *out) {
-    backward(v, e.data(), t.data());
+  // the per-row constants of the product, scaled by 1 / d' once per solve (zero on held rows,
+  // whose CSR rows are empty too: there every quantity below comes out 0 without a branch)
+  cg_ed_.resize(n);
+  cg_sd_.resize(n);
+  double *ed = cg_ed_.data(), *sd = cg_sd_.data();
+  for (long i = 0; i < n; i++) {
+    ed[i] = e[i] * inv_d[i];
+    sd[i] = shift[i] * inv_d[i];
+  }
+  // with `next_r`, v is first made next_r + beta v in the same pass (CG's new search direction,
+  // p = r + beta p, folded into the backward solve that reads it)
+  auto hat_product = [&](double *v, double *out, const double *next_r = nullptr, double beta = 0.0) {
     auto t0 = Clock::now();
+    for (long i = n - 1; i >= 0; i--) {    // t = W^-T E v
+      double vi = v[i];
+      if (next_r) {
+        vi = next_r[i] + beta * vi;
+        v[i] = vi;
+      }
+      double s = ed[i] * vi;
+      for (long k = uptr[i + 1] - 1; k >= uptr[i]; k--) s -= uval[k] * t[ucol[k]];
+      t[i] = s;
+    }
+    *solve_ns += since(t0);
+    t0 = Clock::now();
     if (!local) {
       for (long i = 0; i < n; i++) slots[order[i]] = t[i];    // other ranks' cross contacts read them too
       exchange.forward(slots.data());
@@ -428,18 +450,11 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
     t0 = Clock::now();
     double dot = 0.0;
     for (long i = 0; i < n; i++) {    // the forward solve, its right-hand side formed row by row
-      if (!is_free[i]) {
-        q[i] = 0.0;
-        out[i] = 0.0;
-        if (!local) coupling[order[i]] = 0.0;
-        continue;
-      }
-      double s = e[i] * v[i] + shift[i] * t[i];
+      double s = ed[i] * v[i] + sd[i] * t[i];
       if (!local) {
-        s += coupling[order[i]];
+        s += coupling[order[i]] * inv_d[i];
         coupling[order[i]] = 0.0;
       }
-      s *= inv_d[i];
       for (long k = lptr[i]; k < lptr[i + 1]; k++) s -= lval[k] * q[lcol[k]];
       q[i] = s;
       out[i] = e[i] * (t[i] + q[i]);
@@ -503,6 +518,7 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   const double goal = rtol * rtol * bb;
   std::copy(r.begin(), r.end(), p.begin());
   int status = 0;
+  double beta = 0.0;
   while (true) {
     if (rr <= target) {
       solution();
@@ -517,7 +533,9 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
       status = 1;
       break;
     }
-    double pq[1] = {hat_product(p.data(), ap.data())};
+    // the search direction: r at the first iteration, else r + beta p, formed in the product
+    double pq[1] = {*iterations == 0 ? hat_product(p.data(), ap.data())
+                                     : hat_product(p.data(), ap.data(), r.data(), beta)};
     exchange.allsum(pq, 1);
     if (!(pq[0] > 0.0)) {
       status = 2;
@@ -532,9 +550,8 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
     }
     double next[1] = {r2_next};
     exchange.allsum(next, 1);
-    const double beta = next[0] / rr;
+    beta = next[0] / rr;
     rr = next[0];
-    for (long i = 0; i < n; i++) p[i] = r[i] + beta * p[i];
     (*iterations)++;
   }
   solution();

@@ -138,7 +138,7 @@ class LocalPreconditioner {
   std::vector<int> work_col_;
   std::vector<double> work_val_;
   // eisenstat_cg's work vectors, kept between solves (grown with the graph, never shrunk)
-  std::vector<double> cg_e_, cg_shift_, cg_u_, cg_yhat_, cg_r_, cg_p_, cg_q_, cg_ap_, cg_bhat_, cg_t_, cg_x_, cg_slots_,
+  std::vector<double> cg_e_, cg_shift_, cg_u_, cg_yhat_, cg_r_, cg_p_, cg_q_, cg_ap_, cg_bhat_, cg_t_, cg_x_, cg_ed_, cg_sd_, cg_slots_,
       cg_coupling_;
   std::vector<long> cg_cross_;
 };
