@@ -565,19 +565,46 @@ class ThermalFix(SinterFix):
     def _refresh(self, comm, tags) -> None:
         """Rows of ``tags`` (this rank's atoms now) up to date: the accepted values of atoms that
         changed rank since the last accept come from the rank that owned them then; only those
-        atoms are exchanged (collective)."""
+        atoms are exchanged (collective). O(own atoms): membership by two per-tag flags, no sort
+        or set operation over the rank's atoms (np.setdiff1d/union1d were ~2 ms per call at
+        1e4 own atoms, 4-5 calls per window)."""
         if self.owned is None or comm.Get_size() == 1:
             return   # one rank: no atom changes rank, and the exchange below would change nothing
-        pos = np.minimum(np.searchsorted(self.owned, tags), max(len(self.owned) - 1, 0))
-        arrived = tags[~(self.owned[pos] == tags)] if len(self.owned) else tags
-        departed = np.setdiff1d(self.owned, tags, assume_unique=True)
+        mine = self._owned_flags()
+        arrived = tags[~mine[tags]]
+        here = self._scratch_flags
+        here[tags] = True
+        departed = self.owned[~here[self.owned]]
+        here[tags] = False
         offered = (departed, self.theta_accepted[departed], self.rate_accepted[departed])
-        parts = comm.allgather(offered) if comm.Get_size() > 1 else [offered]
+        parts = comm.allgather(offered)
         got = [np.concatenate([p[k] for p in parts]) for k in range(3)]
-        here = np.isin(got[0], arrived)
-        self.theta_accepted[got[0][here]] = got[1][here]
-        self.rate_accepted[got[0][here]] = got[2][here]
-        self.owned = np.union1d(self.owned, got[0][here])
+        take = np.isin(got[0], arrived)
+        if not take.any():
+            return
+        new = got[0][take]
+        self.theta_accepted[new] = got[1][take]
+        self.rate_accepted[new] = got[2][take]
+        new = np.sort(new)
+        self.owned = np.insert(self.owned, np.searchsorted(self.owned, new), new)   # stays sorted
+        mine[new] = True
+        self._flags_of = self.owned
+
+    def _owned_flags(self) -> np.ndarray:
+        """Per tag, whether its row is in ``self.owned`` (kept in step with it: rebuilt only
+        when ``owned`` was replaced, clearing the former rows, not the whole array)."""
+        size = len(self.theta_accepted)
+        flags = getattr(self, "_flags", None)
+        if flags is None or len(flags) != size:
+            flags = self._flags = np.zeros(size, dtype=bool)
+            self._scratch_flags = np.zeros(size, dtype=bool)
+            self._flags_of = None
+        if self._flags_of is not self.owned:
+            if self._flags_of is not None:
+                flags[self._flags_of] = False
+            flags[self.owned] = True
+            self._flags_of = self.owned
+        return flags
 
     def share_state(self, comm) -> None:
         """Every rank's up-to-date rows into every rank's tag-indexed arrays, so that they hold

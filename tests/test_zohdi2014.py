@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -132,6 +133,70 @@ def test_full_scene_gives_the_same_answer_on_two_ranks(tmp_path):
         # varying stiffness factor is compared per atom in tests/test_hard_cases.py, case 12b)
         if phase == "compact":
             assert snap_one["d_current"].max() > 0   # currents were compared
+
+def sinter(out: Path, ranks: int, variables: dict, *flags: str) -> Path:
+    """``sinter run`` of the scene on ``ranks`` MPI ranks (mpirun of the venv's mpich wheel)."""
+    args = [a for name, value in variables.items() for a in ("-var", name, str(value))]
+    command = [sys.executable, "-m", "coupler", "run", str(SCENE), "--out", str(out), "--quiet", *args, *flags]
+    if ranks > 1:
+        command = [str(Path(sys.executable).with_name("mpirun")), "-np", str(ranks)] + command
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def test_hold_resumed_from_one_checkpoint_is_the_same_on_1_2_and_4_ranks(tmp_path):
+    """Issue 16's "1 vs 2 vs 4 ranks agree per atom id (the default scene's hold 1e-9)", at a cost
+    the suite can carry (4 ranks oversubscribed on 2 cores are ~10x slower per step than 1): a
+    1-rank run of the reduced default scene writes one checkpoint late in the compaction (the
+    current flowing, the platen moving, bonds forming), goes on through a 0.02 s hold and ends;
+    the same segment -- the last windows of the compaction, the whole hold (the current opens as
+    the softened compact shrinks from the platen) and a one-step release -- is resumed from that
+    checkpoint on 2 and 4 ranks (a checkpoint written on N ranks resumes on M). Every resumed
+    window's decisions (iterations, rejections, bonds) must be the same as the 1-rank run's, and
+    per atom id at the end of the compaction and of the hold positions to 1e-9 m and the fields
+    to DECOMPOSITION_RTOL. The pour and most of the compaction are compared on 1 vs 2 ranks by
+    the test above; a resume on the same rank count is bitwise the straight run
+    (tests/test_mpi_restart.py)."""
+    decomposition_rtol = 1e-9   # decomposition only reorders sums
+    short = dict(N=62, box_half_width=0.25, pour_time=0.8, hold_time=0.02, release_time=0.001)
+    checkpoint = ["--checkpoint", "1.83"]   # s: once, inside the compaction (it ends at 1.8414 s)
+    one = sinter(tmp_path / "one", 1, short, *checkpoint)
+    s1 = json.loads((one / "summary.json").read_text())
+    phases = phase_times(one)
+    runs = {}
+    for ranks in (2, 4):
+        folder = tmp_path / f"ranks{ranks}"
+        shutil.copytree(one, folder)   # the checkpoint and the outputs up to it, as a resume finds them
+        runs[ranks] = sinter(folder, ranks, short, *checkpoint, "--resume")
+    a = table(one)
+    for ranks, folder in runs.items():
+        s = json.loads((folder / "summary.json").read_text())
+        assert s["ranks"] == ranks
+        start = s["resumed_from"]["time"]
+        assert phases["compact"] < start < phases["hold"] < phases["release"], (start, phases)
+        for key in ("coupling_steps", "iterations", "rejections", "bonds"):
+            assert s1[key] == s[key], (ranks, key)
+        b = table(folder)
+        resumed = a["time"] > start
+        assert resumed.sum() >= 5 and np.array_equal(a["time"], b["time"])
+        for column in ("iterations", "bonds"):
+            np.testing.assert_array_equal(a[column][resumed], b[column][resumed], err_msg=f"{ranks} {column}")
+        for column in ("theta_mean", "theta_max", "volume_fraction", "current_mean"):
+            np.testing.assert_allclose(b[column][resumed], a[column][resumed], rtol=decomposition_rtol, atol=0.0,
+                                       err_msg=f"{ranks} ranks {column}")
+        for phase in ("compact", "hold"):
+            snap_one, snap = (read_dump(d / f"snapshot.end_{phase}.lammpstrj") for d in (one, folder))
+            np.testing.assert_array_equal(snap_one["id"], snap["id"])
+            for column in ("x", "y", "z"):
+                np.testing.assert_allclose(snap[column], snap_one[column], rtol=0, atol=1e-9, err_msg=f"{ranks} {phase}")  # m
+            for column in ("d_temperature", "d_current", "d_joule", "d_stiffness"):
+                np.testing.assert_allclose(snap[column], snap_one[column], rtol=decomposition_rtol, atol=0.0,
+                                           err_msg=f"{ranks} ranks, end of {phase}: {column}")
+    compact_end = read_dump(one / "snapshot.end_compact.lammpstrj")
+    assert compact_end["d_current"].min() > 0 and np.ptp(compact_end["d_temperature"]) > 0   # fields were compared
+    assert a["current_mean"][a["time"] > phases["hold"]].min() == 0.0   # the circuit opened inside the segment
+
 
 def read_dump(path: Path) -> dict[str, np.ndarray]:
     """The last frame of a LAMMPS text dump, columns by name."""
