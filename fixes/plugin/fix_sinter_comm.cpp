@@ -9,8 +9,10 @@
 #include "error.h"
 #include "force.h"
 #include "lammps.h"
+#include "memory.h"
 #include "modify.h"
 #include "neigh_list.h"
+#include "neighbor.h"
 #include "pair.h"
 
 #include <algorithm>
@@ -18,6 +20,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <mpi.h>
 
 using namespace LAMMPS_NS;
 using namespace FixConst;
@@ -113,7 +116,177 @@ long FixSinterComm::find_contacts()
       contact_area.push_back(M_PI * a2);
     }
   }
+  build_halo();
   return (long) contact_i.size();
+}
+
+/* The direct halo of the contacts just found (collective): which rank owns each ghost slot
+   that is a contact's partner comes from one LAMMPS forward comm of the ranks' numbers; each
+   rank then tells the owners, by MPI_Alltoall(v), the tags it needs, and the owners look them
+   up in the atom map. Without an atom map a ghost slot's tag may have several images on the
+   owner's side as well; the owner sends its own atom (map), which every image is a copy of. */
+void FixSinterComm::build_halo()
+{
+  Halo &h = halo;
+  h.built = false;
+  const int nlocal = atom->nlocal, nghost = atom->nghost, nslots = nlocal + nghost;
+  h.nlocal = nlocal;
+  h.nghost = nghost;
+  h.neighbour_builds = neighbor->ncalls;
+  h.covered.assign(nslots, 0);
+  std::fill(h.covered.begin(), h.covered.begin() + nlocal, 1);
+  std::vector<double> owner(nslots, (double) comm->me);
+  const long long counted = forward_values;    // (the owners' numbers are no field value)
+  vector_data = owner.data();
+  comm->forward_comm(this);    // every rank takes part: the ghost slots learn their owners
+  vector_data = nullptr;
+  forward_values = counted;
+  const int nprocs = comm->nprocs;
+  std::vector<int> need_count(nprocs, 0), give_count(nprocs, 0);
+  std::vector<int> slots;      // the partner ghost slots, each once, in slot order
+  for (int j : contact_j)
+    if (j >= nlocal && !h.covered[j]) {
+      h.covered[j] = 1;
+      slots.push_back(j);
+    }
+  std::sort(slots.begin(), slots.end());
+  bool ok = true;
+  for (int j : slots) {
+    const int p = (int) owner[j];
+    if (p < 0 || p >= nprocs) ok = false;
+    else need_count[p]++;
+  }
+  MPI_Alltoall(need_count.data(), 1, MPI_INT, give_count.data(), 1, MPI_INT, world);
+  std::vector<int> need_start(nprocs + 1, 0), give_start(nprocs + 1, 0);
+  for (int p = 0; p < nprocs; p++) {
+    need_start[p + 1] = need_start[p] + need_count[p];
+    give_start[p + 1] = give_start[p] + give_count[p];
+  }
+  // the needed slots grouped by owner (stable: slot order within a peer)
+  h.recv_slot.assign(need_start[nprocs], 0);
+  std::vector<tagint> need_tag(need_start[nprocs]);
+  std::vector<int> fill(need_start.begin(), need_start.end() - 1);
+  for (int j : slots) {
+    const int p = (int) owner[j];
+    if (p < 0 || p >= nprocs) continue;
+    h.recv_slot[fill[p]] = j;
+    need_tag[fill[p]++] = atom->tag[j];
+  }
+  std::vector<tagint> give_tag(give_start[nprocs]);
+  MPI_Alltoallv(need_tag.data(), need_count.data(), need_start.data(), MPI_LMP_TAGINT, give_tag.data(),
+                give_count.data(), give_start.data(), MPI_LMP_TAGINT, world);
+  h.send_index.assign(give_start[nprocs], 0);
+  for (int k = 0; k < give_start[nprocs]; k++) {
+    const int local = atom->map(give_tag[k]);
+    if (local < 0 || local >= nlocal) ok = false;
+    else h.send_index[k] = local;
+  }
+  h.peers.clear();
+  h.send_start.clear();
+  h.recv_start.clear();
+  for (int p = 0; p < nprocs; p++) {
+    if (!need_count[p] && !give_count[p]) continue;
+    h.peers.push_back(p);
+    h.send_start.push_back(give_start[p]);
+    h.recv_start.push_back(need_start[p]);
+  }
+  h.send_start.push_back(give_start[nprocs]);    // ends: the totals
+  h.recv_start.push_back(need_start[nprocs]);
+  // per peer the segment [start[q], start[q + 1]) needs the starts of consecutive peers only:
+  // peers hold every rank with a segment, and ranks without one have empty segments
+  h.send_buffer.resize(h.send_index.size());
+  h.recv_buffer.resize(h.recv_slot.size());
+  h.built = ok;
+}
+
+bool FixSinterComm::halo_covers(long m, const int64_t *cj, long nlocal, long nslots)
+{
+  const Halo &h = halo;
+  int ok = h.built && h.nlocal == atom->nlocal && h.nghost == atom->nghost && nlocal == atom->nlocal &&
+           nslots == (long) h.covered.size() && h.neighbour_builds == neighbor->ncalls;
+  for (long k = 0; ok && k < m; k++)
+    if (cj[k] < 0 || cj[k] >= nslots || !h.covered[cj[k]]) ok = 0;
+  int all = 0;
+  MPI_Allreduce(&ok, &all, 1, MPI_INT, MPI_MIN, world);
+  return all == 1;
+}
+
+// message tags of the direct halo (LAMMPS's own swaps use 0; no two exchanges overlap anyway)
+static constexpr int HALO_FORWARD_TAG = 7301, HALO_REVERSE_TAG = 7302;
+
+/* One message per peer and direction, all posted before any is waited for; a rank's own
+   periodic images (peer == me) are copied. Counted as LAMMPS's comm is (values packed). */
+void FixSinterComm::exchange_forward(double *data, bool direct)
+{
+  exchanges++;
+  if (!direct) {
+    vector_data = data;
+    comm->forward_comm(this);
+    vector_data = nullptr;
+    return;
+  }
+  Halo &h = halo;
+  const int npeers = (int) h.peers.size();
+  std::vector<MPI_Request> requests;
+  requests.reserve(2 * npeers);
+  for (int q = 0; q < npeers; q++) {
+    const int n = h.recv_start[q + 1] - h.recv_start[q];
+    if (n && h.peers[q] != comm->me) {
+      requests.emplace_back();
+      MPI_Irecv(h.recv_buffer.data() + h.recv_start[q], n, MPI_DOUBLE, h.peers[q], HALO_FORWARD_TAG, world, &requests.back());
+    }
+  }
+  for (int q = 0; q < npeers; q++) {
+    const int first = h.send_start[q], n = h.send_start[q + 1] - first;
+    for (int k = first; k < first + n; k++) h.send_buffer[k] = data[h.send_index[k]];
+    forward_values += n;
+    if (n && h.peers[q] != comm->me) {
+      requests.emplace_back();
+      MPI_Isend(h.send_buffer.data() + first, n, MPI_DOUBLE, h.peers[q], HALO_FORWARD_TAG, world, &requests.back());
+    } else if (n) {
+      std::copy(h.send_buffer.begin() + first, h.send_buffer.begin() + first + n,
+                h.recv_buffer.begin() + h.recv_start[q]);
+    }
+  }
+  MPI_Waitall((int) requests.size(), requests.data(), MPI_STATUSES_IGNORE);
+  for (size_t k = 0; k < h.recv_slot.size(); k++) data[h.recv_slot[k]] = h.recv_buffer[k];
+}
+
+void FixSinterComm::exchange_reverse(double *data, bool direct)
+{
+  exchanges++;
+  if (!direct) {
+    vector_data = data;
+    comm->reverse_comm(this);
+    vector_data = nullptr;
+    return;
+  }
+  Halo &h = halo;
+  const int npeers = (int) h.peers.size();
+  std::vector<MPI_Request> requests;
+  requests.reserve(2 * npeers);
+  for (int q = 0; q < npeers; q++) {
+    const int n = h.send_start[q + 1] - h.send_start[q];
+    if (n && h.peers[q] != comm->me) {
+      requests.emplace_back();
+      MPI_Irecv(h.send_buffer.data() + h.send_start[q], n, MPI_DOUBLE, h.peers[q], HALO_REVERSE_TAG, world, &requests.back());
+    }
+  }
+  for (int q = 0; q < npeers; q++) {
+    const int first = h.recv_start[q], n = h.recv_start[q + 1] - first;
+    for (int k = first; k < first + n; k++) h.recv_buffer[k] = data[h.recv_slot[k]];
+    reverse_values += n;
+    if (n && h.peers[q] != comm->me) {
+      requests.emplace_back();
+      MPI_Isend(h.recv_buffer.data() + first, n, MPI_DOUBLE, h.peers[q], HALO_REVERSE_TAG, world, &requests.back());
+    } else if (n) {
+      std::copy(h.recv_buffer.begin() + first, h.recv_buffer.begin() + first + n,
+                h.send_buffer.begin() + h.send_start[q]);
+    }
+  }
+  MPI_Waitall((int) requests.size(), requests.data(), MPI_STATUSES_IGNORE);
+  // in peer order, each peer's values in slot order: the same order on any run of this layout
+  for (size_t k = 0; k < h.send_index.size(); k++) data[h.send_index[k]] += h.send_buffer[k];
 }
 
 /* ---- C entry points for coupler/engine.py (ctypes; every rank calls them together) ------- */
@@ -247,13 +420,15 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   SinterPrecond::LocalPreconditioner &precond = fix->preconditioner;
   const long resets = precond.build(preconditioner, omega, m, ci, cj, w, nlocal, is_free, diagonal);
   if (resets < 0) return -2;
+  // the direct halo when it holds every ghost partner of these contacts (one reduction)
+  const bool direct = fix->halo_covers(m, cj, nlocal, nslots);
   setup_ns = since(t_setup);
   // every element is written before it is read (ghost slots by the forward exchange)
   for (std::vector<double> *v : {&fix->cg_slots, &fix->cg_product}) v->resize(nslots);
   for (std::vector<double> *v : {&fix->cg_r, &fix->cg_z, &fix->cg_p, &fix->cg_ap}) v->resize(nlocal);
   std::vector<double> &slots = fix->cg_slots, &product = fix->cg_product, &r = fix->cg_r, &z = fix->cg_z,
                       &p = fix->cg_p, &ap = fix->cg_ap;
-  long reductions = 0, reduced = 0;
+  long reductions = 1, reduced = 1;    // halo_covers' agreement (one int)
   auto allsum = [&](double *values, int k) {
     auto t0 = Clock::now();
     double out[4];
@@ -266,10 +441,8 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   auto apply = [&](const double *v, double *out) {
     auto t0 = Clock::now();
     for (long s = 0; s < nlocal; s++) slots[s] = is_free[s] ? v[s] : 0.0;
-    fix->vector_data = slots.data();
-    fix->exchanges++;
     auto t1 = Clock::now();
-    lmp->comm->forward_comm(fix);
+    fix->exchange_forward(slots.data(), direct);
     exchange_ns += since(t1);
     std::fill(product.begin(), product.end(), 0.0);
     for (long k = 0; k < m; k++) {
@@ -277,12 +450,9 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
       product[ci[k]] += flow;
       product[cj[k]] -= flow;
     }
-    fix->vector_data = product.data();
-    fix->exchanges++;
     t1 = Clock::now();
-    lmp->comm->reverse_comm(fix);
+    fix->exchange_reverse(product.data(), direct);
     exchange_ns += since(t1);
-    fix->vector_data = nullptr;
     for (long s = 0; s < nlocal; s++) out[s] = is_free[s] ? product[s] + extra[s] * slots[s] : 0.0;
     product_ns += since(t0);
   };
@@ -300,13 +470,10 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   };
   if (preconditioner == SinterPrecond::DIC || preconditioner == SinterPrecond::MDIC) {    // Eisenstat's form
     auto exchange = [&](double *v, bool back) {
-      fix->vector_data = v;
-      fix->exchanges++;
       auto t1 = Clock::now();
-      if (back) lmp->comm->reverse_comm(fix);
-      else lmp->comm->forward_comm(fix);
+      if (back) fix->exchange_reverse(v, direct);
+      else fix->exchange_forward(v, direct);
       exchange_ns += since(t1);
-      fix->vector_data = nullptr;
     };
     SinterPrecond::Exchange comm;
     comm.forward = [&](double *v) { exchange(v, false); };

@@ -19,6 +19,7 @@
 #include "fix.h"
 #include "sinter_precond.h"
 
+#include <cstdint>
 #include <vector>
 
 namespace LAMMPS_NS {
@@ -44,6 +45,28 @@ class FixSinterComm : public Fix {
   std::vector<int> contact_i, contact_j;
   std::vector<double> contact_d, contact_a, contact_area;
   long find_contacts();
+
+  // The compiled CG's ghost exchanges, direct: per peer rank the own atoms whose values it
+  // needs and the ghost slots filled from it, for the partners of the contacts of the last
+  // find_contacts() only (built there, collectively). One message per peer and direction per
+  // exchange, all posted at once, instead of LAMMPS's 6 swaps in turn that copy every ghost
+  // (periodic images on the rank included); LAMMPS's forward/reverse comm when it does not
+  // cover a solve's contacts (halo_covers()).
+  void build_halo();
+  bool halo_covers(long m, const int64_t *cj, long nlocal, long nslots);    // collective
+  void exchange_forward(double *data, bool direct);   // owners' values to the ghost slots
+  void exchange_reverse(double *data, bool direct);   // ghost slots summed into their owners
+  struct Halo {
+    bool built = false;
+    int nlocal = -1, nghost = -1;
+    long long neighbour_builds = -1;       // neighbor->ncalls when built
+    std::vector<int> peers;                // ranks exchanged with (this rank too: its own images)
+    std::vector<int> send_start, recv_start;   // per peer, offsets into send_index / recv_slot
+    std::vector<int> send_index;           // own atoms whose values a peer needs, by peer
+    std::vector<int> recv_slot;            // ghost slots filled from a peer, by peer
+    std::vector<unsigned char> covered;    // per slot: an own atom, or a ghost slot of the halo
+    std::vector<double> send_buffer, recv_buffer;
+  } halo;
 
   // the compiled CG's preconditioner (sinter_pcg), kept so its buffers serve the next solve
   SinterPrecond::LocalPreconditioner preconditioner;
