@@ -8,7 +8,12 @@ bonds when fixes/fix_bond.py is present; the platen coming down at 0.5 m/s), 200
 (``mpirun -np 2`` from the venv for 2 ranks, the box split across y, ``processors 1 2 1``, so both
 ranks hold half of the bed); times are the wall time inside the stagger's windows (max over ranks)
 and summary.json ``timings`` / ``timings_per_rank`` ("lammps", "contacts", "assembly", "electric",
-"thermal", ...). The assembly share is assembly / window time; it is measured at each size of
+"thermal", ...). Beside them, per rank (``ranks_detail``): the CPU time of the process inside the
+windows next to their wall time (on 2 ranks of a 2-core machine any other process steals time:
+wall minus CPU is time the rank was not running, and MPICH's waiting polls, so a rank's CPU
+time includes its waits at collectives), and per field solve (current, heat) the compiled CG's
+calls, iterations, and its seconds split into set-up, preconditioner, products, ghost exchanges
+and reductions (the exchanges and reductions are where a rank waits for the other). The assembly share is assembly / window time; it is measured at each size of
 SIZES so its growth with N and with ranks shows. Goal (issues 8 and 16): speed-up >= 1.6 at 20000
 (quick mode measures 4000 only).
 Returns and writes ``out_dir/mpi_scaling.json``.
@@ -34,7 +39,7 @@ def _case(n: int, ranks: int, work: pathlib.Path) -> dict:
     steps = STEPS.get(n, 10)
     script = write_bed_script(work / f"in.bed_all_{n}_{ranks}", n, "all", steps, platen_speed=PLATEN_SPEED,
                               processors="1 2 1" if ranks == 2 else None)
-    got = run_child(script, work / f"run_{n}_{ranks}", ranks=ranks)
+    got = run_child(script, work / f"run_{n}_{ranks}", ranks=ranks, module="coupler.bench.mpi_scaling")
     window = got["window_seconds"]
     per_rank = got["timings_per_rank"]
     shares = [{k: v / window for k, v in t.items()} for t in per_rank]
@@ -47,7 +52,84 @@ def _case(n: int, ranks: int, work: pathlib.Path) -> dict:
         "lammps_share": max(s.get("lammps", 0.0) for s in shares),
         "field_solve_share": max(s.get("electric", 0.0) + s.get("thermal", 0.0) for s in shares),
         "process_s": got["process_seconds"],
+        "ranks_detail": got["ranks_detail"],
+        # per rank: CPU time inside the windows / their wall time (1: never off the CPU)
+        "window_cpu_over_wall": [d["window_cpu_s"] / d["window_wall_s"] for d in got["ranks_detail"]],
+        **{f"{field}_iterations_per_solve": entry["iterations"] / entry["calls"]
+           for field, entry in got["ranks_detail"][0]["solves"].items()},
+        # the share of the CG's time spent in ghost exchanges and reductions (waiting, mostly)
+        "solve_wait_share": max((sum(f["exchange"] + f["reduce"] for f in d["solves"].values())
+                                 / max(sum(f["total"] for f in d["solves"].values()), 1e-300))
+                                for d in got["ranks_detail"]),
     }
+
+
+def child_main(script: str, out: str) -> None:
+    """coupler.bench.coupling's child (one timed run through the Runner), with per rank the
+    process CPU time inside the windows and the compiled CG's statistics per field solve added
+    to its JSON line as ``ranks_detail`` (instrumentation only: the same methods run).
+
+    Parameters
+    ----------
+    script : str
+        The input script.
+    out : str
+        The run folder.
+    """
+    import contextlib
+    import io
+    import sys
+
+    from mpi4py import MPI
+
+    from coupler import engine as engine_module
+    from coupler.bench import coupling
+    from coupler.coupling import loop as loop_module
+
+    cpu = {"window_cpu_s": 0.0, "window_wall_s": 0.0}
+    solves: dict[str, dict] = {}
+    window = loop_module.WindowLoop.window
+    solve = engine_module.FieldComm.pcg
+
+    def timed_window(self, *args, **kwargs):
+        c0, w0 = time.process_time(), time.perf_counter()
+        try:
+            return window(self, *args, **kwargs)
+        finally:
+            cpu["window_cpu_s"] += time.process_time() - c0
+            cpu["window_wall_s"] += time.perf_counter() - w0
+
+    def counted_solve(self, *args, **kwargs):
+        frame, field = sys._getframe(1), "heat"
+        for _ in range(8):   # the caller: the current's solvers, or the heat's step
+            if frame is None:
+                break
+            if frame.f_code.co_name in ("zohdi_current_local", "kirchhoff_current_local"):
+                field = "current"
+                break
+            frame = frame.f_back
+        c0 = time.process_time()
+        x, status, stats, residual = solve(self, *args, **kwargs)
+        entry = solves.setdefault(field, dict.fromkeys(
+            ("calls", "iterations", "cpu", "setup", "precondition", "product", "exchange", "reduce", "total"), 0))
+        entry["calls"] += 1
+        entry["cpu"] += time.process_time() - c0
+        for key in ("iterations", "setup", "precondition", "product", "exchange", "reduce", "total"):
+            entry[key] += stats[key]
+        return x, status, stats, residual
+
+    loop_module.WindowLoop.window = timed_window          # instrumentation only
+    engine_module.FieldComm.pcg = counted_solve
+    captured = io.StringIO()   # the coupling child's RESULT line, completed below
+    with contextlib.redirect_stdout(captured):
+        coupling.child_main(script, out)
+    printed = [line for line in captured.getvalue().splitlines() if line.startswith("RESULT ")]
+    detail = {"window_cpu_s": cpu["window_cpu_s"], "window_wall_s": cpu["window_wall_s"], "solves": solves}
+    details = MPI.COMM_WORLD.gather(detail, root=0)
+    if printed:
+        result = json.loads(printed[-1][len("RESULT "):])
+        result["ranks_detail"] = details
+        print("RESULT " + json.dumps(result), flush=True)
 
 
 def run(out_dir: pathlib.Path, quick: bool = False) -> dict:
