@@ -206,6 +206,7 @@ bool FixSinterComm::halo_covers(long m, const int64_t *cj, long nlocal, long nsl
            nslots == (long) h.covered.size() && h.neighbour_builds == neighbor->ncalls;
   for (long k = 0; ok && k < m; k++)
     if (cj[k] < 0 || cj[k] >= nslots || !h.covered[cj[k]]) ok = 0;
+  if (comm->nprocs == 1) return ok == 1;
   int all = 0;
   MPI_Allreduce(&ok, &all, 1, MPI_INT, MPI_MIN, world);
   return all == 1;
@@ -428,7 +429,7 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   for (std::vector<double> *v : {&fix->cg_r, &fix->cg_z, &fix->cg_p, &fix->cg_ap}) v->resize(nlocal);
   std::vector<double> &slots = fix->cg_slots, &product = fix->cg_product, &r = fix->cg_r, &z = fix->cg_z,
                       &p = fix->cg_p, &ap = fix->cg_ap;
-  long reductions = 1, reduced = 1;    // halo_covers' agreement (one int)
+  long reductions = lmp->comm->nprocs > 1, reduced = reductions;    // halo_covers' agreement (one int)
   auto allsum = [&](double *values, int k) {
     auto t0 = Clock::now();
     double out[4];

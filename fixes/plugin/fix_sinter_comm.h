@@ -53,7 +53,7 @@ class FixSinterComm : public Fix {
   // (periodic images on the rank included); LAMMPS's forward/reverse comm when it does not
   // cover a solve's contacts (halo_covers()).
   void build_halo();
-  bool halo_covers(long m, const int64_t *cj, long nlocal, long nslots);    // collective
+  bool halo_covers(long m, const int64_t *cj, long nlocal, long nslots);    // collective (> 1 rank)
   void exchange_forward(double *data, bool direct);   // owners' values to the ghost slots
   void exchange_reverse(double *data, bool direct);   // ghost slots summed into their owners
   struct Halo {
