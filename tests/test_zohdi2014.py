@@ -147,7 +147,8 @@ def sinter(out: Path, ranks: int, variables: dict, *flags: str) -> Path:
 
 def test_hold_resumed_from_one_checkpoint_is_the_same_on_1_2_and_4_ranks(tmp_path):
     """Issue 16's "1 vs 2 vs 4 ranks agree per atom id (the default scene's hold 1e-9)", at a cost
-    the suite can carry (4 ranks oversubscribed on 2 cores are ~10x slower per step than 1): a
+    the suite can carry (4 ranks oversubscribed on 2 cores: ~40 ms per step of this 62-sphere bed
+    against well under 1 ms on one rank, so the whole scene is out of reach): a
     1-rank run of the reduced default scene writes one checkpoint late in the compaction (the
     current flowing, the platen moving, bonds forming), goes on through a 0.02 s hold and ends;
     the same segment -- the last windows of the compaction, the whole hold (the current opens as
@@ -157,7 +158,7 @@ def test_hold_resumed_from_one_checkpoint_is_the_same_on_1_2_and_4_ranks(tmp_pat
     per atom id at the end of the compaction and of the hold positions to 1e-9 m and the fields
     to DECOMPOSITION_RTOL. The pour and most of the compaction are compared on 1 vs 2 ranks by
     the test above; a resume on the same rank count is bitwise the straight run
-    (tests/test_mpi_restart.py)."""
+    (tests/test_reliability.py, tests/test_mpi_restart.py)."""
     decomposition_rtol = 1e-9   # decomposition only reorders sums
     short = dict(N=62, box_half_width=0.25, pour_time=0.8, hold_time=0.02, release_time=0.001)
     checkpoint = ["--checkpoint", "1.83"]   # s: once, inside the compaction (it ends at 1.8414 s)
