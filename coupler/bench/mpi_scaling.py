@@ -13,8 +13,11 @@ windows next to their wall time (on 2 ranks of a 2-core machine any other proces
 wall minus CPU is time the rank was not running, and MPICH's waiting polls, so a rank's CPU
 time includes its waits at collectives), and per field solve (current, heat) the compiled CG's
 calls, iterations, and its seconds split into set-up, preconditioner, products, ghost exchanges
-and reductions (the exchanges and reductions are where a rank waits for the other). The assembly share is assembly / window time; it is measured at each size of
-SIZES so its growth with N and with ranks shows. Goal (issues 8 and 16): speed-up >= 1.6 at 20000
+and reductions (the exchanges and reductions are where a rank waits for the other). The
+assembly share is assembly / window time; it is measured at each size of SIZES so its growth
+with N and with ranks shows. The full run adds the 20000 bed on 2 ranks cut
+across x instead (``processors 2 1 1``: one rank boundary across the current's path, not two
+along it; ``..._processors_211`` keys), beside the headline. Goal (issues 8 and 16): speed-up >= 1.6 at 20000
 (quick mode measures 4000 only).
 Returns and writes ``out_dir/mpi_scaling.json``.
 """
@@ -35,16 +38,17 @@ HEADLINE = (f"speedup_2_over_1_ratio_{bed_atoms(SIZES_FULL[-1])}",   # the READM
             f"lammps_speedup_2_over_1_ratio_{bed_atoms(SIZES_FULL[-1])}")
 
 
-def _case(n: int, ranks: int, work: pathlib.Path) -> dict:
+def _case(n: int, ranks: int, work: pathlib.Path, processors: str = "1 2 1") -> dict:
     steps = STEPS.get(n, 10)
-    script = write_bed_script(work / f"in.bed_all_{n}_{ranks}", n, "all", steps, platen_speed=PLATEN_SPEED,
-                              processors="1 2 1" if ranks == 2 else None)
-    got = run_child(script, work / f"run_{n}_{ranks}", ranks=ranks, module="coupler.bench.mpi_scaling")
+    name = f"{n}_{ranks}" + ("" if processors == "1 2 1" else "_" + processors.replace(" ", ""))
+    script = write_bed_script(work / f"in.bed_all_{name}", n, "all", steps, platen_speed=PLATEN_SPEED,
+                              processors=processors if ranks > 1 else None)
+    got = run_child(script, work / f"run_{name}", ranks=ranks, module="coupler.bench.mpi_scaling")
     window = got["window_seconds"]
     per_rank = got["timings_per_rank"]
     shares = [{k: v / window for k, v in t.items()} for t in per_rank]
     return {
-        "n": bed_atoms(n), "ranks": ranks, "windows": got["windows"], "iterations": got["iterations"],
+        "n": bed_atoms(n), "ranks": ranks, "processors": processors if ranks > 1 else None, "windows": got["windows"], "iterations": got["iterations"],
         "window_s": window, "window_per_step_s": window / got["windows"],
         "timings_per_rank": per_rank,
         "share_per_rank": shares,
@@ -152,10 +156,19 @@ def run(out_dir: pathlib.Path, quick: bool = False) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     cases = [_case(n, ranks, work) for n in (SIZES_QUICK if quick else SIZES_FULL) for ranks in (1, 2)]
+    if not quick:   # the same bed cut across the current's path instead (one rank boundary, not two)
+        cases.append(_case(SIZES_FULL[-1], 2, work, processors="2 1 1"))
     result = {"benchmark": "mpi_scaling", "quick": quick, "cases": cases}
+    for c in cases:
+        if c["processors"] not in (None, "1 2 1"):
+            one = next(o for o in cases if o["n"] == c["n"] and o["ranks"] == 1)
+            split = c["processors"].replace(" ", "")
+            result[f"speedup_2_over_1_ratio_{c['n']}_processors_{split}"] = one["window_s"] / c["window_s"]
+            result[f"lammps_speedup_2_over_1_ratio_{c['n']}_processors_{split}"] = (
+                max(t["lammps"] for t in one["timings_per_rank"]) / max(t["lammps"] for t in c["timings_per_rank"]))
     for n in sorted({c["n"] for c in cases}):
         one = next(c for c in cases if c["n"] == n and c["ranks"] == 1)
-        two = next(c for c in cases if c["n"] == n and c["ranks"] == 2)
+        two = next(c for c in cases if c["n"] == n and c["ranks"] == 2 and c["processors"] == "1 2 1")
         result[f"speedup_2_over_1_ratio_{n}"] = one["window_s"] / two["window_s"]
         result[f"assembly_share_1rank_{n}"] = one["assembly_share"]
         result[f"assembly_share_2ranks_{n}"] = two["assembly_share"]
