@@ -48,7 +48,8 @@ def _case(n: int, ranks: int, work: pathlib.Path, processors: str = "1 2 1") -> 
     per_rank = got["timings_per_rank"]
     shares = [{k: v / window for k, v in t.items()} for t in per_rank]
     return {
-        "n": bed_atoms(n), "ranks": ranks, "processors": processors if ranks > 1 else None, "windows": got["windows"], "iterations": got["iterations"],
+        "n": bed_atoms(n), "ranks": ranks, "processors": processors if ranks > 1 else None,
+        "windows": got["windows"], "iterations": got["iterations"],
         "window_s": window, "window_per_step_s": window / got["windows"],
         "timings_per_rank": per_rank,
         "share_per_rank": shares,
@@ -114,8 +115,8 @@ def child_main(script: str, out: str) -> None:
             frame = frame.f_back
         c0 = time.process_time()
         x, status, stats, residual = solve(self, *args, **kwargs)
-        entry = solves.setdefault(field, dict.fromkeys(
-            ("calls", "iterations", "cpu", "setup", "precondition", "product", "exchange", "reduce", "total"), 0))
+        keys = ("calls", "iterations", "cpu", "setup", "precondition", "product", "exchange", "reduce", "total")
+        entry = solves.setdefault(field, dict.fromkeys(keys, 0))
         entry["calls"] += 1
         entry["cpu"] += time.process_time() - c0
         for key in ("iterations", "setup", "precondition", "product", "exchange", "reduce", "total"):
@@ -164,8 +165,9 @@ def run(out_dir: pathlib.Path, quick: bool = False) -> dict:
             one = next(o for o in cases if o["n"] == c["n"] and o["ranks"] == 1)
             split = c["processors"].replace(" ", "")
             result[f"speedup_2_over_1_ratio_{c['n']}_processors_{split}"] = one["window_s"] / c["window_s"]
+            lammps_one = max(t["lammps"] for t in one["timings_per_rank"])
             result[f"lammps_speedup_2_over_1_ratio_{c['n']}_processors_{split}"] = (
-                max(t["lammps"] for t in one["timings_per_rank"]) / max(t["lammps"] for t in c["timings_per_rank"]))
+                lammps_one / max(t["lammps"] for t in c["timings_per_rank"]))
     for n in sorted({c["n"] for c in cases}):
         one = next(c for c in cases if c["n"] == n and c["ranks"] == 1)
         two = next(c for c in cases if c["n"] == n and c["ranks"] == 2 and c["processors"] == "1 2 1")
