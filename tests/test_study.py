@@ -57,6 +57,22 @@ def test_order_fit_recovers_a_power_law_and_drops_unresolved_rungs():
     assert math.isnan(orders.fit_order(h[:1], errors[:1])["order"])
 
 
+def test_bond_count_error_is_the_l1_delay_of_the_counts():
+    """Counts that step up by 1 every 0.1 s from 1 to 10, against the same counts a time d late:
+    int |n - n_ref| dt = 9 d over int n_ref dt = 5.5 on [0, 1), the error 9 d / 5.5 (first order in
+    the delay, where the max norm would stay 1 / 10)."""
+    from coupler.study.measures import count_curve_error
+
+    t = np.linspace(0.0, 1.0, 1001)
+    ref = np.minimum(np.floor(t * 10.0 + 1e-9) + 1.0, 10.0)
+    for d in (0.04, 0.02, 0.01):
+        late = np.minimum(np.floor((t - d) * 10.0 + 1e-9).clip(0.0) + 1.0, 10.0)
+        assert count_curve_error(t, late, t, ref) == pytest.approx(9.0 * d / 5.5, rel=1e-9)
+    coarse = t[::50]   # recorded at coarser window ends: held in between
+    assert count_curve_error(coarse, ref[::50], t, ref) == pytest.approx(0.0, abs=1e-12)
+    assert count_curve_error(t, ref, t, ref) == 0.0
+
+
 @pytest.mark.parametrize("r1, r2, d", [(0.075, 0.075, 0.12), (0.1, 0.05, 0.13), (0.1, 0.05, 0.03)])
 def test_lens_volume_is_the_two_caps(r1, r2, d):
     """The lens of two spheres is a cap of each, cut by the radical plane at x = (d^2 + r1^2 - r2^2)/2d
@@ -89,7 +105,7 @@ def test_cheapest_setting_counts_the_reference_error_and_refuses_uncertifiable_t
 
 def test_every_window_is_a_whole_number_of_steps_and_no_run_shares_the_reference_window():
     """The study's steps divide every window of its ladder (a window ladder then changes the window
-    alone); the check halves the reference's window and step; only the default keeps the scene's step."""
+    alone); the check halves the reference's window alone; only the default keeps the scene's step."""
     scale = StepScale(20.0, 2.2929e-4)
     BASE = [["box_half_width", "0.32"]]   # noqa: N806 (a perturbation scales it)
     for quick in (True, False):
@@ -98,7 +114,7 @@ def test_every_window_is_a_whole_number_of_steps_and_no_run_shares_the_reference
         assert {"paper", CW} <= set(ladder.scenes) and any(s in ladder.scenes for s in EVENT_SCENES)
         for scene in ladder.scenes:
             ref, check = ladder.references(scene)
-            assert check.dt_max == ref.dt_max / 2 and check.step == ref.step / 2
+            assert check.dt_max == ref.dt_max / 2 and check.step == ref.step   # the window alone
             for s in ladder.settings:
                 if s.scene != scene:
                     continue
@@ -152,7 +168,13 @@ def test_quick_study_reports_reference_noise_orders_and_targets(quick_study):
     assert {"paper", CW, EVENT_SCENES[0]} <= set(scenes)
     for scene in scenes:
         ref, check = res.reference(scene), res.reference(scene, "check")
-        assert check["dt_max"] == ref["dt_max"] / 2 and check["step"] == ref["step"] / 2
+        assert check["dt_max"] == ref["dt_max"] / 2 and check["step"] == ref["step"]
+        # the reference's own error: in the window (its check), in the step (the rungs' step halved
+        # at the paper's window), and their sum, which the targets count
+        for n in names:
+            part = {r["role"]: r["value"] for r in res.of("reference error", scene=scene, observable=n)}
+            assert set(part) == {"window", "step", "total"}, part
+            assert part["total"] == pytest.approx(part["window"] + part["step"], rel=1e-5, abs=1e-300)
         # every run but the default ran at the step it was set to (a rejected window is redone
         # smaller, so the mean step is at most the set one)
         for r in res.of("run", scene=scene):

@@ -19,9 +19,12 @@ run              one per run: its cost (cpu_seconds, the measure; relative_cost 
                  wall_seconds; LAMMPS steps, windows, iterations, rejections, energy_residual), the
                  step it was set to (``step``; empty: the scene's own) and its mean step (mechanics_step)
 error            a ladder or step-ladder run's relative error in one observable against the reference
-reference error  the reference measured against its check (half its window and half its step)
-reference ratio  the reference's own error over the smallest error the study reports (value; that
-                 smallest error in ``quality``): small means <= ladder.SMALL (1/3)
+reference error  the reference's own error, by role: ``window`` the reference against its check
+                 (half its window, the same step), ``step`` halving the rungs' step at the paper's
+                 window (the step ladder's finest pair: a bound on the step's error for an order
+                 >= 1), ``total`` their sum
+reference ratio  the reference's own error in the window over the smallest error of the window
+                 ladders (value; that smallest error in ``quality``): small means <= ladder.SMALL (1/3)
 divergence       the reference against its check over time: RMS distance of the same atoms over
                  the mean radius at every trajectory frame (``time``, s)
 noise            a round-off perturbed run against the same setting unperturbed
@@ -35,8 +38,8 @@ step order       observed order in the mechanics step of the step ladder (the pa
 effect           at the paper's window: halving the window (role ``window``) or halving the step
                  (role ``step``), the coarser run against the finer (which discretisation dominates)
 failed           a ladder run that stopped (note: why); it has no errors
-target           the cheapest run whose error + the reference's own error <= target, where the
-                 reference's own error and the noise floor are <= target / 3 (note: else why not)
+target           the cheapest run whose error + the reference's own (total) error <= target, where
+                 that error and the noise floor are <= target / 3 (note: else why not)
 study            the study's own wall time and settings (note)
 
 No ladder run is compared with a run of its own window sequence: the reference's window is 4x

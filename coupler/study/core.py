@@ -169,15 +169,27 @@ def results(ladder, summaries: dict, data: dict) -> list[dict]:
         rows.append({"kind": "run", **describe(s), **_cost(summaries[s.name], default_cpu)})
     for s, why in ladder.failed:
         rows.append({"kind": "failed", **describe(s), "note": why})
-    floors, ref_errors = {}, {}
+    floors, ref_errors, ref_totals = {}, {}, {}
+    effects = _effects(ladder, data)
     for scene in ladder.scenes:
         ref, check = ladder.references(scene)
-        # the reference's own error: the reference measured against its check (half its window and step)
+        # the reference's own error in the window: the reference against its check (half its window,
+        # the same step); in the step: halving the rungs' step at the paper's window (the step
+        # ladder's finest pair; a bound on the step's error for an order >= 1, Richardson: the error
+        # at the step s is d / (2^p - 1) <= d). The window ladder's rungs share the reference's step,
+        # so only the window part is under their errors; a target (error against the converged
+        # answer) counts both.
         self_error = errors(data[ref.name], data[check.name])
+        step_error = {r["observable"]: r["value"] for r in effects if r["scene"] == scene and r["role"] == "step"}
         for obs in OBSERVABLES:
-            ref_errors[scene, obs.name] = self_error[obs.name]
-            rows.append({"kind": "reference error", **describe(ref), "observable": obs.name,
-                         "value": self_error[obs.name], "note": f"against {check.name}"})
+            window, step = self_error[obs.name], step_error.get(obs.name, math.nan)
+            ref_errors[scene, obs.name] = window
+            ref_totals[scene, obs.name] = _finite(window) + _finite(step)
+            for role, value, note in (("window", window, f"against {check.name}"),
+                                      ("step", step, "halving the rungs' step at the paper's window"),
+                                      ("total", ref_totals[scene, obs.name], "window + step")):
+                rows.append({"kind": "reference error", **describe(ref), "role": role, "observable": obs.name,
+                             "value": value, "note": note})
         rows += _divergence(scene, data[ref.name], data[check.name], f"{ref.name} against {check.name}")
         noise = [s for s in ladder.settings if s.scene == scene and s.role in ("noise", "sensitivity")]
         floor = {o.name: 0.0 for o in OBSERVABLES}
@@ -201,18 +213,20 @@ def results(ladder, summaries: dict, data: dict) -> list[dict]:
         for obs in OBSERVABLES:
             rows.append({"kind": "error", **describe(s), "observable": obs.name, "value": measured[s.name][obs.name],
                          "cpu_seconds": cost["cpu_seconds"], "relative_cost": cost["relative_cost"]})
-    # the reference's own error against the smallest error the study reports (what "small" is measured by)
+    # the reference's own error (in the window) against the smallest error of the window ladders (what
+    # "small" is measured by: the rungs share the reference's step)
     for scene in ladder.scenes:
         for obs in OBSERVABLES:
             # errors at round-off are not errors of the settings (the paper's walls' Joule energy: 4e-15)
-            errs = [measured[s.name][obs.name] for s in measured_runs if s.scene == scene
+            errs = [measured[s.name][obs.name] for s in measured_runs if s.scene == scene and s.role == "ladder"
+                    and s.step is not None
                     and math.isfinite(measured[s.name][obs.name]) and measured[s.name][obs.name] > ROUND_OFF_ERROR]
             smallest = min(errs) if errs else math.nan
             ratio = ref_errors[scene, obs.name] / smallest if errs else math.nan
             rows.append({"kind": "reference ratio", "scene": scene, "observable": obs.name, "value": ratio,
                          "quality": smallest, "note": f"reference's own error / smallest error (quality); small: <= {SMALL:.2g}"})
     rows += _orders(ladder, measured, floors, ref_errors, data)
-    rows += _effects(ladder, data)
+    rows += effects
     # what a target costs: the cheapest measured run of each scene meeting it
     for scene in ladder.scenes:
         for obs in OBSERVABLES:
@@ -221,7 +235,7 @@ def results(ladder, summaries: dict, data: dict) -> list[dict]:
                            "value": measured[s.name][obs.name], "cpu_seconds": summaries[s.name]["cpu_seconds"]}
                           for s in measured_runs if s.scene == scene]
             for target in orders.TARGETS:
-                best = orders.cheapest(candidates, target, ref_errors[scene, obs.name], floors[scene, obs.name], SMALL)
+                best = orders.cheapest(candidates, target, ref_totals[scene, obs.name], floors[scene, obs.name], SMALL)
                 row = {"kind": "target", "scene": scene, "observable": obs.name, "target": target,
                        "note": best["note"]}
                 if best["note"] == "met":
@@ -277,7 +291,9 @@ def _orders(ladder, measured: dict, floors: dict, ref_errors: dict, data: dict) 
         else:
             errs = {s.name: measured[s.name] for s in members}
         for obs in OBSERVABLES:
-            floor = floors[scene, obs.name]
+            # round-off differences are no rungs (the bonds of two steps: the same formation windows,
+            # whose end times differ in the last digits)
+            floor = max(floors[scene, obs.name], ROUND_OFF_ERROR)
             if kind == "order":
                 floor = max(floor, _finite(ref_errors[scene, obs.name]))
             fit = orders.fit_order([axis(s) for s in members], [errs[s.name][obs.name] for s in members], floor)

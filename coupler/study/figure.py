@@ -4,7 +4,8 @@ Every ladder run is a point (filled: the paper's walls, open: conducting walls; 
 marker per coupling); per scene and coupling, the window ladder at the tight TOL is a line (solid:
 paper's walls, dotted: conducting walls), fixed-point at the paper's TOL a dashed one; the default
 is a star; the step ladder (the paper's window, the step halved) is a grey line with crosses; the
-contact-event scene's window ladder is a grey dash-dotted line. Horizontal lines: the reference's own error (dotted) and the noise floor (dashed) of the
+contact-event scenes' window ladders are grey dash-dotted lines (filled: paper's walls, open:
+conducting walls). Horizontal lines: the reference's own error (dotted) and the noise floor (dashed) of the
 paper's scene (a floor far below every error is written in the panel instead). Errors of exactly
 0 (bitwise equal runs) are drawn at PLOT_FLOOR.
 """
@@ -84,7 +85,7 @@ def accuracy_figure(path: Path, res) -> Path:
                         f"to {line[-1]['step']:.3g} s{where}")
                 shown += [r["value"] for r in line]
         # the contact-event scenes: fixed-point's window ladder at the tight TOL (dash-dotted)
-        for scene, fill in (("paper, contact event", True),):
+        for scene, fill in (("paper, contact event", True), ("conducting walls, contact event", False)):
             line = sorted([r for r in errors if r["scene"] == scene and r["role"] == "ladder"
                            and r["coupling"] == "fixed-point" and r["tol"] == tight], key=lambda r: -r["dt_max"])
             if len(line) >= 2:
@@ -99,18 +100,21 @@ def accuracy_figure(path: Path, res) -> Path:
                        edgecolor="black", lw=1.3, zorder=7, label="default: fixed-point, TOL 5e-4, window 0.005 s, the scene's step")
         resolved = [v for v in shown if math.isfinite(v) and v > 0]
         bottom = min(resolved) / 30 if resolved else PLOT_FLOOR
+        # a floor within 1e3 of the errors is drawn; one far below them (round-off, 1e-14) is written
+        # in the panel: drawn, it would squash the errors into the top of the panel
         floor = res.value("noise floor", scene="paper", observable=obs.name)
-        if math.isfinite(floor) and floor > 0:
-            bottom = min(bottom, floor / 3)   # the noise floor is always drawn
-        for kind, ls, label in (("reference error", ":", "reference's own error (paper's walls)"),
+        if math.isfinite(floor) and floor > 0 and resolved and floor >= min(resolved) / 1e3:
+            bottom = min(bottom, floor / 3)
+        for kind, ls, label in (("reference error", ":", "reference's own error in the window (paper's walls)"),
                                 ("noise floor", "--", "noise floor (paper's walls)")):
             value = res.value(kind, scene="paper", observable=obs.name)
             if not math.isfinite(value):
                 continue
             if value >= bottom:
                 ax.axhline(value, color="grey", ls=ls, lw=1.0, label=label)
-            else:   # 0: bitwise equal runs
-                ax.text(0.02, 0.03, f"{label}: {value:.0e}", transform=ax.transAxes, fontsize=7, color="grey")
+            else:   # far below the errors, or 0 (bitwise equal runs)
+                ax.text(0.02, 0.03 if kind == "noise floor" else 0.09, f"{label}: {value:.0e}",
+                        transform=ax.transAxes, fontsize=7, color="grey")
         ax.set_ylim(bottom=bottom)
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -129,7 +133,7 @@ def accuracy_figure(path: Path, res) -> Path:
             unique.setdefault(label, handle)
     fig.legend(unique.values(), unique.keys(), loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(f"accuracy against cost: {res.meta.get('script', '')} {res.meta.get('variables', '')}", fontsize=10)
-    fig.tight_layout(rect=(0, 0.11, 1, 0.97))
+    fig.tight_layout(rect=(0, 0.13, 1, 0.97))
     return plots.save(fig, path)
 
 

@@ -15,17 +15,19 @@ DEFAULT_SCRIPT = bundled_inputs() / "in.study_bed"
 
 # The study's scene, lammps_inputs/in.study_bed (docs/accuracy.md says why not in.zohdi2014: its pour
 # and deep compaction are chaotic, a reference there cannot be converged): 88 of the paper's
-# particles pre-packed as an fcc lattice between the electrodes, the platen pressing down at 0.15 m/s
-# (its contacts stay closed), all effects (current, heat, softening, bonds). The current and the
-# wall temperature are lowered (J* 3e3 instead of 1e5, walls 400 K instead of 1000 K) so that the bed
-# heats from 300 K to ~430 K in 0.6 s and softens (stiffness factor 0.4 -> 0.15) without reaching
-# K_min: at the paper's values it reaches ~6000 K in 0.05 s and collapses under its own weight
-# (measured). 0.6 s of simulated time (press 0.4 s, hold 0.2 s), ~2 s of CPU at the paper's window.
-# --quick (a smoke test of the study): 0.2 s (press 0.15 s, hold 0.05 s).
-SCENE_VARIABLES = [["effects", "full"], ["electrode_current", "3e3"], ["wall_temperature", "400"],
-                   ["press_time", "0.4"], ["hold_time", "0.2"]]
-QUICK_SCENE_VARIABLES = [["effects", "full"], ["electrode_current", "3e3"], ["wall_temperature", "400"],
-                         ["press_time", "0.15"], ["hold_time", "0.05"]]
+# particles pre-packed as an fcc lattice between the electrodes, the platen pressing down at 0.5 m/s
+# for 0.1 s, then holding 0.05 s (its contacts stay closed), all effects (current, heat, softening,
+# bonds). The electrodes carry different currents (J* 8e3 at the bottom, 3e3 at the platen; the
+# paper: 1e5 on both): with equal currents every particle's current is J* whatever the contacts
+# (eq 42's maximum principle), so the Joule heat cannot depend on the mechanics and the temperature
+# curves measured nothing of the coupling (errors ~1e-7, measured); with unequal ones the current
+# divides by the contact areas. Walls at 400 K instead of 1000 K: at the paper's values the bed
+# reaches ~6000 K in 0.05 s, softens to K_min and collapses (measured). The bed heats from 300 K to
+# a mean of ~420 K (max ~500 K), its stiffness factor falls from 0.4 to ~0.01 at the hottest, 150 of
+# its 352 contacts bond. ~0.5 s of CPU at the paper's window. --quick runs the same scene.
+SCENE_VARIABLES = [["effects", "full"], ["electrode_current", "8e3"], ["platen_current", "3e3"],
+                   ["wall_temperature", "400"], ["press_velocity", "0.5"], ["press_time", "0.1"], ["hold_time", "0.05"]]
+QUICK_SCENE_VARIABLES = SCENE_VARIABLES
 
 # Scenes of the ladder. "paper": the electrified walls impose their temperature on every particle
 # touching them (Fig. 5): the temperature is a discontinuous function of the positions (a particle
@@ -35,14 +37,16 @@ QUICK_SCENE_VARIABLES = [["effects", "full"], ["electrode_current", "3e3"], ["wa
 # closes, so neither rule switches anything; the "contact event" scene starts the platen EVENT_GAP
 # above the bed (in.study_bed's platen_gap): it meets the top plane during the run, the current
 # switches on and the top plane switches to the wall temperature at the end of the window in which
-# the contact closed: the discontinuity, and the order it costs, measured. (The same event with
-# conducting walls would separate the current's switch from the wall rule's; left out for time.)
-EVENT_GAP = "0.015"   # m: the platen (0.15 m/s) meets the sagging bed at ~0.03 s
+# the contact closed: the discontinuity, and the order it costs, measured. The same event with
+# conducting walls separates the current's switch from the wall rule's.
+EVENT_GAP = "0.015"   # m: the platen (0.5 m/s) meets the sagging bed at ~0.03 s
 SCENES = {"paper": [], "conducting walls": [["wall_condition", "conduct"]],
-          "paper, contact event": [["platen_gap", EVENT_GAP]]}
-# the contact-event scene runs the reference, its check, fixed-point's window ladder at the tight
-# TOL and one round-off run (what the order needs)
-EVENT_SCENES = ("paper, contact event",)
+          "paper, contact event": [["platen_gap", EVENT_GAP]],
+          "conducting walls, contact event": [["wall_condition", "conduct"], ["platen_gap", EVENT_GAP]]}
+# the contact-event scenes run the reference, its check, fixed-point's window ladder at the tight
+# TOL, one step run and one round-off run (what the orders need); with conducting walls only the
+# current switches at the event (their heat flows through the contact area, which grows from 0)
+EVENT_SCENES = ("paper, contact event", "conducting walls, contact event")
 QUICK_SCENES = ("paper", "conducting walls", "paper, contact event")
 
 
@@ -90,8 +94,8 @@ SETTING_VARIABLES = ("stagger_tol", "stagger_dt_max")
 COUPLING = {c.name: c for c in COUPLINGS}
 
 PAPER_COUPLING, PAPER_TOL, PAPER_WINDOW = "fixed-point", 5e-4, 0.005   # docs/model.md sec. 7
-# s, the window (dt_max) ladder, coarsest first (twice the paper's window down to a quarter of it).
-WINDOWS = (1e-2, 5e-3, 2.5e-3, 1.25e-3)
+# s, the window (dt_max) ladder, coarsest first (twice the paper's window down to an eighth of it).
+WINDOWS = (1e-2, 5e-3, 2.5e-3, 1.25e-3, 6.25e-4)
 QUICK_WINDOWS = (1e-2, 5e-3)                        # --quick: its reference is cheap
 TOLS = (1e-2, 5e-4, 1e-8)                           # the TOL ladder, loosest first (5e-4: the paper's)
 QUICK_TOLS = (1e-2, 5e-4, 1e-8)
@@ -100,8 +104,9 @@ TIGHT_TOL = 1e-8
 # with conducting walls)
 FULL_LADDER = ("fixed-point", "loose", "predictor linear", "predictor cubic")
 # the reference: a window this many times below the smallest rung, and its check at half that window
-# (and half its mechanics step)
-REFERENCE_FACTOR = 4
+# (the same mechanics step). 8, not the issue's minimum of 4: at 4 the max temperature curve's own
+# error was 0.37 of the smallest rung's (the other observables' 0.17; measured)
+REFERENCE_FACTOR = 8
 
 # ---- the mechanics step (s) ---------------------------------------------------------------------
 # The script's step is its contact time / steps_per_contact (zohdi2014_material.in, default 20:
@@ -114,11 +119,11 @@ REFERENCE_FACTOR = 4
 # scene's own step; its log gives the script's step at the default steps_per_contact, from which
 # every other run's steps_per_contact follows (the step is proportional to 1/steps_per_contact).
 STEP_VARIABLE = "steps_per_contact"
-# the ladders' step: the reference's (its check halves it), 1/4 of the reference's window
-RUNG_STEP = 7.8125e-5
+# the ladders' step: the reference's and its check's (one step per window of the check)
+RUNG_STEP = 3.90625e-5
 QUICK_RUNG_STEP = 3.125e-4
 # the step ladder: at the paper's window, coarsest first (the rungs' step is its finest)
-STEPS = (6.25e-4, 3.125e-4, 1.5625e-4)
+STEPS = (6.25e-4, 3.125e-4, 1.5625e-4, 7.8125e-5)
 QUICK_STEPS = (6.25e-4,)
 # a target error t is certifiable for an observable only where the reference's own error and the
 # noise floor are both at most t / 3 (what "small" means); a setting meets it when its error against
@@ -331,7 +336,7 @@ def build_ladder(quick: bool = False, couplings=None, steps: bool = True, scenes
     window); the noise runs at the second-finest rung. The paper's scene also: the window ladder of
     fixed-point at the paper's TOL, every coupling at the paper's TOL at the paper's window, and
     the sensitivity run. ``--quick``: two windows, a few runs. Every run but the default runs at the
-    rungs' step (the reference's; its check at half of it), or at a step of the step ladder.
+    rungs' step (the reference's and its check's), or at a step of the step ladder.
 
     Parameters
     ----------
@@ -371,10 +376,17 @@ def build_ladder(quick: bool = False, couplings=None, steps: bool = True, scenes
     noise_window = sorted(windows)[1]
     for scene in ladder.scenes:
         add(scene, "fixed-point", TIGHT_TOL, h_ref, role="reference")
-        add(scene, "fixed-point", TIGHT_TOL, h_ref / 2, role="check", step=rung_step / 2 if steps else None)
+        # the check halves the window alone: the rungs share the reference's step, so the step's own
+        # error is no part of the errors the window ladder reports (it is estimated apart, from the
+        # step ladder: core.results); halving the step too made it dominate the check (measured:
+        # 2/3 of the self-error in the mean temperature, the finest rung then only 2x above it)
+        add(scene, "fixed-point", TIGHT_TOL, h_ref / 2, role="check")
         if scene in EVENT_SCENES:
             for h in windows:
                 add(scene, "fixed-point", TIGHT_TOL, h)
+            # the step's own error of the rungs (and the reference): the finest step ladder point
+            for step in step_ladder[-1:]:
+                add(scene, "fixed-point", TIGHT_TOL, PAPER_WINDOW, role="step", step=step)
             add(scene, "fixed-point", TIGHT_TOL, noise_window, role="noise", perturbation=NOISE_PERTURBATIONS[0])
             continue
         for coupling in names:

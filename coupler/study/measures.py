@@ -12,7 +12,11 @@ theta mean         mean temperature against time (coupling.csv ``theta_mean``): 
 theta max          largest temperature against time (``theta_max``): same norm
 end density        end relative density (solid fraction of the final state): |d - d_ref| / d_ref
 joule energy       total Joule heat delivered (J): |E - E_ref| / E_ref
-bonds              number of bonds at the end: |n - n_ref| / n_ref
+bonds              number of bonds against time (coupling.csv ``bonds``), an integer count, so in
+                   the L1 norm: int |n - n_ref| dt / int n_ref dt (a bond that forms a time d
+                   late adds d / int n_ref dt: first order in the window where max |n - n_ref|
+                   would stay O(1) as long as any bond is late); without the column, the count
+                   at the end, |n - n_ref| / n_ref
 theta per atom     final temperature by atom id: ||theta - theta_ref||_2 / ||theta_ref||_2
 positions per atom final positions by atom id: RMS |r - r_ref| over the mean particle radius
 =================  ===========================================================================
@@ -67,7 +71,7 @@ OBSERVABLES = [
     Observable("theta max", "max temperature curve", "curve"),
     Observable("end density", "end relative density", "scalar"),
     Observable("joule energy", "total Joule energy", "scalar"),
-    Observable("bonds", "number of bonds", "scalar"),
+    Observable("bonds", "number of bonds (L1 in time)", "curve"),
     Observable("theta per atom", "temperature per atom (L2)", "field"),
     Observable("positions per atom", "positions per atom (RMS / R)", "field"),
 ]
@@ -176,6 +180,40 @@ def curve_error(time, values, ref_time, ref_values) -> float:
     return float(np.max(np.abs(np.interp(ref_time[inside], time, values) - ref_values[inside]))) / scale
 
 
+def count_curve_error(time, values, ref_time, ref_values) -> float:
+    """int |n(t) - n_ref(t)| dt / int |n_ref(t)| dt over both spans, for piecewise-constant counts
+    (a count recorded at a window's end holds until the next one).
+
+    Parameters
+    ----------
+    time, values : ndarray or None
+        The run's counts at its window ends (times in s).
+    ref_time, ref_values : ndarray or None
+        The reference's.
+
+    Returns
+    -------
+    float
+        Relative error (dimensionless); NaN when a curve is missing, the spans do not overlap or
+        the reference's integral is 0.
+    """
+    if values is None or ref_values is None or len(time) < 1 or len(ref_time) < 1:
+        return math.nan
+    lo, hi = max(time[0], ref_time[0]), min(time[-1], ref_time[-1])
+    if not hi > lo:
+        return math.nan
+    grid = np.unique(np.concatenate([[lo, hi], time[(time > lo) & (time < hi)],
+                                     ref_time[(ref_time > lo) & (ref_time < hi)]]))
+    left, width = grid[:-1], np.diff(grid)
+
+    def held(t, n):   # the value recorded last at or before each left end
+        return n[np.clip(np.searchsorted(t, left, side="right") - 1, 0, len(n) - 1)]
+
+    run, ref = held(time, values), held(ref_time, ref_values)
+    scale = float(np.sum(np.abs(ref) * width))
+    return float(np.sum(np.abs(run - ref) * width)) / scale if scale > 0 else math.nan
+
+
 def scalar_error(value, ref) -> float:
     """|value - ref| / |ref|.
 
@@ -249,7 +287,10 @@ def errors(run: RunData, ref: RunData) -> dict[str, float]:
     out["solid fraction"] = curve_error(*solid, *solid_ref) if solid and solid_ref else math.nan
     out["end density"] = scalar_error(end_density(run), end_density(ref))
     out["joule energy"] = scalar_error(joule_energy(run), joule_energy(ref))
-    out["bonds"] = scalar_error(run.summary.get("bonds"), ref.summary.get("bonds"))
+    if "bonds" in c and "bonds" in cr:
+        out["bonds"] = count_curve_error(c.get("time"), c["bonds"], cr.get("time"), cr["bonds"])
+    else:
+        out["bonds"] = scalar_error(run.summary.get("bonds"), ref.summary.get("bonds"))
     if run.temperature is not None and ref.temperature is not None:
         out["theta per atom"] = float(np.linalg.norm(run.temperature - ref.temperature)
                                       / np.linalg.norm(ref.temperature))
