@@ -2,10 +2,10 @@
 and the README's accuracy section regenerated from the committed results.csv.
 
 The quick study (coupler/study/ladder.py: lammps_inputs/in.study_bed, 88 particles pre-packed as an
-fcc lattice, the platen pressing, all effects, 0.3 s; windows 0.01 and 0.005 s at the step 3.125e-4 s,
-reference 0.00125 s at that step, check 0.000625 s at half of it, a step ladder point at 6.25e-4 s;
-the paper's walls, conducting walls, and the paper's walls with a contact event) runs 29 real
-``sinter run``s, ~45 s of CPU (measured; the fixture runs it once).
+fcc lattice, the platen pressing, all effects, unequal electrode currents, 0.15 s; windows 0.01 and
+0.005 s at the step 3.125e-4 s, reference 6.25e-4 s, check 3.125e-4 s at the same step, a step
+ladder point at 6.25e-4 s; the paper's walls, conducting walls, and the paper's walls with a contact
+event) runs 30 real ``sinter run``s, ~25 s of CPU (measured; the fixture runs it once).
 """
 from __future__ import annotations
 
@@ -32,13 +32,18 @@ SPLITTING_MAX = 1e-6
 LOOSE_OVER_FIXED_MIN = 1e3
 # A round-off change of the initial state (1e-14) measured to move every observable of the
 # pre-packed bed by at most 6e-14 (the poured in.zohdi2014: 2e-11); 1e-9 allows 1e4 times more
-# amplification and is still below every window error the quick study reports (>= 6e-8).
+# amplification and is still far below every window error the quick study reports (>= 1e-6).
 NOISE_FLOOR_MAX = 1e-9
 # The contact event's discontinuity (the paper's wall rule and the current switch at a window's
-# end) measured to leave the reference's own error in the mean temperature curve 3e5 times the
-# smooth scene's (1.3e-2 against 4.2e-8); 100 is far below that and far above what two smooth
-# scenes differ by.
-EVENT_OVER_SMOOTH_MIN = 100.0
+# end) measured to leave the reference's own error in the mean temperature curve 180 times the
+# smooth scene's (5.2e-3 against 2.9e-5); 20 is well below that and far above what the two smooth
+# scenes differ by (1.4x).
+EVENT_OVER_SMOOTH_MIN = 20.0
+# The stagger holds the fields over a window: first order in the window. Fixed-point's two-rung
+# orders in the quick study's smooth scenes measured 0.83 to 1.42 (the full study's five-rung fits
+# 1.01 to 1.34); an error floor or a self-comparison would give ~0, a wrong window axis a factor
+# off: [0.5, 2.0] tells them apart.
+ORDER_RANGE = (0.5, 2.0)
 # The trapezoidal heat update with conducting walls conserves energy but for the sparse solves'
 # residual (measured 5e-13 fixed-point, 1e-10 Aitken); 1e-8 is far above both, far below a leak.
 ENERGY_RESIDUAL_MAX = 1e-8
@@ -224,6 +229,19 @@ def test_quick_study_reference_is_finer_than_the_ladder_in_the_smooth_scenes(qui
                 assert ROUND_OFF_ERROR < own < error, (scene, name, r["setting"], own, error)
     smooth, event = (res.value("reference error", scene=s, observable="theta mean") for s in ("paper", EVENT_SCENES[0]))
     assert event >= EVENT_OVER_SMOOTH_MIN * smooth, (event, smooth)
+
+
+def test_quick_study_separates_the_reference_and_measures_first_order(quick_study):
+    """In both smooth scenes the reference's own error in the window (against its check at half its
+    window, the same step) is at most SMALL of the smallest ladder error in every observable
+    (measured at most 0.084), and fixed-point's order in the window is first order."""
+    _, res, _ = quick_study
+    for scene in ("paper", CW):
+        for obs in OBSERVABLES:
+            ratio = res.one("reference ratio", scene=scene, observable=obs.name)
+            assert ratio["value"] <= SMALL, (scene, obs.name, ratio)
+            order = res.one("order", scene=scene, coupling="fixed-point", tol=1e-8, observable=obs.name)
+            assert ORDER_RANGE[0] <= order["value"] <= ORDER_RANGE[1], (scene, obs.name, order)
 
 
 def test_quick_study_regenerates_a_readme_from_its_csv(quick_study, tmp_path):
