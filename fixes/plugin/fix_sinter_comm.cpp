@@ -24,7 +24,7 @@ using namespace FixConst;
 
 FixSinterComm::FixSinterComm(LAMMPS *lmp, int narg, char **arg) :
     Fix(lmp, narg, arg), vector_data(nullptr), reverse_max(0), forward_values(0), reverse_values(0),
-    exchanges(0)
+    exchanges(0), previous_nlocal(-1), slots_same(false)
 {
   if (narg != 3) error->all(FLERR, "fix SINTER/COMM: usage 'fix ID all SINTER/COMM'");
   comm_forward = 1;
@@ -101,8 +101,11 @@ long FixSinterComm::find_contacts()
       const double reach = radius[i] + radius[j];
       if (d2 >= reach * reach) continue;
       if (tag[j] == tag[i]) continue;    // an atom touching its own periodic image: no exchange
-      int partner = has_map ? atom->map(tag[j]) : j;
-      if (partner < 0) partner = j;
+      int partner = j;    // an own atom is its map's image already
+      if (has_map && j >= nlocal) {
+        partner = atom->map(tag[j]);
+        if (partner < 0) partner = j;
+      }
       contact_i.push_back(i);
       contact_j.push_back(partner);
       const double d = std::sqrt(d2);
@@ -112,6 +115,13 @@ long FixSinterComm::find_contacts()
       contact_a.push_back(std::sqrt(a2));
       contact_area.push_back(M_PI * a2);
     }
+  }
+  const int nall = atom->nlocal + atom->nghost;
+  slots_same = nlocal == previous_nlocal && previous_tag.size() == (size_t) nall
+               && std::equal(tag, tag + nall, previous_tag.begin());
+  if (!slots_same) {
+    previous_nlocal = nlocal;
+    previous_tag.assign(tag, tag + nall);
   }
   return (long) contact_i.size();
 }
@@ -213,6 +223,36 @@ extern "C" void sinter_contact_sum(long m, const int64_t *i, const int64_t *j, c
   }
 }
 
+/* Copy the pairs of the last sinter_contacts_find as int64 slot indices into i, j (the index
+   type of every kernel; either may be null: not copied) and their d, a, area (double, any may
+   be null). Returns the count, or -1 (no such fix). */
+extern "C" long sinter_contacts_copy64(void *handle, const char *id, int64_t *i, int64_t *j, double *d, double *a,
+                                       double *area)
+{
+  FixSinterComm *fix = comm_fix(handle, id);
+  if (!fix) return -1;
+  const size_t n = fix->contact_i.size();
+  if (i) std::copy(fix->contact_i.begin(), fix->contact_i.end(), i);
+  if (j) std::copy(fix->contact_j.begin(), fix->contact_j.end(), j);
+  if (n && d) std::memcpy(d, fix->contact_d.data(), n * sizeof(double));
+  if (n && a) std::memcpy(a, fix->contact_a.data(), n * sizeof(double));
+  if (n && area) std::memcpy(area, fix->contact_area.data(), n * sizeof(double));
+  return (long) n;
+}
+
+/* 1 if the last sinter_contacts_find kept the slots of the call before it (nlocal, every slot's
+   atom ID) and found exactly the n pairs i, j (the caller's copy of the previous call's pairs):
+   the topology did not change; else 0 (-1: no such fix). */
+extern "C" int sinter_contacts_same(void *handle, const char *id, const int64_t *i, const int64_t *j, long n)
+{
+  FixSinterComm *fix = comm_fix(handle, id);
+  if (!fix) return -1;
+  if (!fix->slots_same || (size_t) n != fix->contact_i.size()) return 0;
+  for (long k = 0; k < n; k++)
+    if (fix->contact_i[k] != i[k] || fix->contact_j[k] != j[k]) return 0;
+  return 1;
+}
+
 /* ---- the whole preconditioned CG of a distributed field solve, compiled ---------------------
    sinter_pcg: Jacobi, stats[0..2] only (the kernels' entry, sinter_kernels.h);
    sinter_pcg_preconditioned: any preconditioner, stats[0..9] (coupler/engine.py FieldComm.pcg).
@@ -226,7 +266,8 @@ extern "C" void sinter_contact_sum(long m, const int64_t *i, const int64_t *j, c
    own row (all ranks' contacts + extra); b, x (x0 in, solution out) per own atom. stats: 0
    iterations, 1 reductions, 2 doubles reduced, 3 pivots reset, then nanoseconds of this rank in
    4 preconditioner set-up, 5 its applications, 6 products without their exchanges, 7 ghost
-   exchanges, 8 reductions, 9 the whole call. Returns 0 (converged), 1 (maxiter reached: x is the last iterate),
+   exchanges, 8 reductions, 9 the whole call; 10 how often this kind's sparsity pattern has
+   been built so far (a solve on the last one's contacts and free rows reuses it). Returns 0 (converged), 1 (maxiter reached: x is the last iterate),
    2 (p.Ap <= 0: not SPD), -1 (no such fix), -2 (unknown preconditioner). */
 extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, const int64_t *ci,
                                          const int64_t *cj, const double *w, long nlocal, long nslots,
@@ -244,7 +285,12 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   };
   long setup_ns = 0, apply_ns = 0, product_ns = 0, exchange_ns = 0, reduce_ns = 0;
   auto t_setup = Clock::now();
-  SinterPrecond::LocalPreconditioner &precond = fix->preconditioner;
+  if (preconditioner < SinterPrecond::JACOBI || preconditioner > SinterPrecond::MDIC) return -2;
+  SinterPrecond::LocalPreconditioner &precond = fix->preconditioners[preconditioner];
+  // on one rank with no contact reaching a ghost slot, no ghost value is ever read and every
+  // ghost row of a product is zero: the forward and reverse exchanges would change nothing
+  bool ghosts_read = lmp->comm->nprocs > 1;
+  for (long k = 0; k < m && !ghosts_read; k++) ghosts_read = cj[k] >= nlocal || ci[k] >= nlocal;
   const long resets = precond.build(preconditioner, omega, m, ci, cj, w, nlocal, is_free, diagonal);
   if (resets < 0) return -2;
   setup_ns = since(t_setup);
@@ -267,9 +313,11 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     auto t0 = Clock::now();
     for (long s = 0; s < nlocal; s++) slots[s] = is_free[s] ? v[s] : 0.0;
     fix->vector_data = slots.data();
-    fix->exchanges++;
     auto t1 = Clock::now();
-    lmp->comm->forward_comm(fix);
+    if (ghosts_read) {
+      fix->exchanges++;
+      lmp->comm->forward_comm(fix);
+    }
     exchange_ns += since(t1);
     std::fill(product.begin(), product.end(), 0.0);
     for (long k = 0; k < m; k++) {
@@ -278,9 +326,11 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
       product[cj[k]] -= flow;
     }
     fix->vector_data = product.data();
-    fix->exchanges++;
     t1 = Clock::now();
-    lmp->comm->reverse_comm(fix);
+    if (ghosts_read) {
+      fix->exchanges++;
+      lmp->comm->reverse_comm(fix);
+    }
     exchange_ns += since(t1);
     fix->vector_data = nullptr;
     for (long s = 0; s < nlocal; s++) out[s] = is_free[s] ? product[s] + extra[s] * slots[s] : 0.0;
@@ -294,12 +344,14 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   for (long s = 0; s < nlocal; s++) if (!is_free[s]) x[s] = 0.0;
   auto report = [&](long iterations, double rr, double bb) {
     *residual = bb > 0.0 ? std::sqrt(rr / bb) : 0.0;
-    const long values[10] = {iterations, reductions, reduced, resets, setup_ns, apply_ns,
-                             product_ns - exchange_ns, exchange_ns, reduce_ns, since(t_setup)};
-    std::copy(values, values + 10, stats);
+    const long values[11] = {iterations, reductions, reduced, resets, setup_ns, apply_ns,
+                             product_ns - exchange_ns, exchange_ns, reduce_ns, since(t_setup),
+                             precond.pattern_builds()};
+    std::copy(values, values + 11, stats);
   };
   if (preconditioner == SinterPrecond::DIC || preconditioner == SinterPrecond::MDIC) {    // Eisenstat's form
     auto exchange = [&](double *v, bool back) {
+      if (!ghosts_read) return;
       fix->vector_data = v;
       fix->exchanges++;
       auto t1 = Clock::now();
@@ -313,9 +365,14 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     comm.reverse = [&](double *v) { exchange(v, true); };
     comm.allsum = allsum;
     comm.product = apply;
+    comm.local = !ghosts_read;
     long iterations = 0;
     const int status = precond.eisenstat_cg(m, ci, cj, w, nslots, diagonal, b, x, rtol, maxiter, comm,
                                             &iterations, &apply_ns, &product_ns);
+    if (precond.final_residual_sq() >= 0.0) {    // converged: its check was on the answer's true residual
+      report(iterations, precond.final_residual_sq(), precond.final_rhs_sq());
+      return status;
+    }
     apply(x, ap.data());    // the true residual of the answer
     double sums[2] = {0.0, 0.0};
     for (long s = 0; s < nlocal; s++) {
@@ -392,7 +449,7 @@ extern "C" int sinter_pcg(void *handle, const char *id, long m, const int64_t *c
                           const double *extra, const double *diagonal, const double *b, double *x,
                           double rtol, long maxiter, long *stats, double *residual)
 {
-  long all[10];
+  long all[11];
   const int status = sinter_pcg_preconditioned(handle, id, m, ci, cj, w, nlocal, nslots, is_free, extra, diagonal,
                                                b, x, rtol, maxiter, SinterPrecond::JACOBI, 1.0, all, residual);
   std::copy(all, all + 3, stats);
