@@ -267,10 +267,10 @@ def _divergence(scene: str, run, ref, note: str) -> list[dict]:
 def _orders(ladder, measured: dict, floors: dict, ref_errors: dict, data: dict) -> list[dict]:
     """Observed orders. In the window size: one window ladder per scene, coupling, TOL and step (the
     step fixed), its errors against the reference (which runs the same step), the rungs above the
-    floor (the larger of the noise floor and the reference's own error). In the mechanics step: the
-    step ladder of each scene at the paper's window (fixed-point, tight TOL), each run against the
-    run of the finest step at that window (the same window: the step's effect alone), the runs
-    above the noise floor."""
+    floor (the largest of the noise floor, the reference's own error in the window and round-off,
+    ROUND_OFF_ERROR). In the mechanics step: the step ladder of each scene at the paper's window
+    (fixed-point, tight TOL), each run against the run of the finest step at that window (the same
+    window: the step's effect alone), the runs above the noise floor and round-off."""
     rows = []
     groups = {}
     for s in ladder.settings:

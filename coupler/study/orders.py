@@ -3,8 +3,8 @@
 Order: for a window ladder h_1 > h_2 > ... of one scene, coupling and TOL, the errors e_k against
 the reference are fitted as e = C h^p by least squares in log e against log h; ``quality`` is the
 fit's coefficient of determination R^2 (1: the points lie on a power law). Only rungs whose error is
-resolved -- above the floor, the larger of the noise floor and the reference's own error -- enter
-the fit. The order from successive rungs, p_k = log(e_k / e_{k+1}) / log(h_k / h_{k+1}), is reported
+resolved -- above the floor, the largest of the noise floor, the reference's own error in the
+window and round-off (coupler.study.core) -- enter the fit. The order from successive rungs, p_k = log(e_k / e_{k+1}) / log(h_k / h_{k+1}), is reported
 beside it.
 
 Target: a setting meets a target error t for an observable when its error against the reference
