@@ -41,7 +41,7 @@ from fixes.base import SinterFix
 from fixes.distributed import PRECONDITIONERS, row_sum
 from fixes.geometry import wall_contact_area
 from fixes.linalg import PatternCache, SolverSettings
-from fixes.local_solves import nothing_to_solve, trapezoidal_step_local
+from fixes.local_solves import heat_rate_at, nothing_to_solve, trapezoidal_step_local
 
 
 @dataclass
@@ -396,10 +396,11 @@ class ThermalFix(SinterFix):
         """Eq 36 on own rows (solver cg, constant C, k); else the global view on every rank."""
         return self.tables is None and self.solver_method == "cg"
 
-    def _step(self, ctx, graph) -> None:
+    def _step(self, ctx, graph, rate: bool = False) -> None:
         """theta^{L+1} by eq 36 at the positions r^{L+1,K} of ``graph`` with the Joule heat the
         d_joule field holds now; written to d_temperature, kept as the trial. Distributed: on
-        this rank's own rows (graph.local); else on the global view."""
+        this rank's own rows (graph.local), its (Q+H)^{L+1} left to the accept unless ``rate``
+        (a trial's rate is wanted only if it is accepted as it is); else on the global view."""
         eng, local = ctx.engine, self.distributed
         g = graph.local if local else graph
         own = g.own
@@ -423,7 +424,7 @@ class ThermalFix(SinterFix):
             step = trapezoidal_step_local(g, theta_now, self.heat_capacity(g)[own], ctx.dt, net, heat, rate_now,
                                           phi=ctx.phi, held=held, held_temperature=held_t,
                                           preconditioner=self.preconditioner, patterns=self.patterns,
-                                          memo=self.heat_memo)
+                                          memo=self.heat_memo, rate=rate)
         elif self.tables is None:
             step = thermal.trapezoidal_step(
                 theta_now, self.heat_capacity(g), ctx.dt, net, heat, rate_now,
@@ -480,8 +481,10 @@ class ThermalFix(SinterFix):
         eng = ctx.engine
         heat = _own_joule(eng, g)
         if g.allmax(float(not np.array_equal(heat, self.trial[3]))) > 0.0:
-            self._step(ctx, ctx.graph)   # ``current accepted``: see accept()
-        tags, _, rate, _ = self.trial
+            self._step(ctx, ctx.graph, rate=True)   # ``current accepted``: see accept()
+        tags, theta_trial, rate, heat_trial = self.trial
+        if rate is None:   # the trial's (Q+H)^{L+1}, left out by its step (the same bits)
+            rate, _ = heat_rate_at(g, self.network(g)[0], theta_trial, heat_trial)
         theta = np.array(eng.field("temperature"))   # the stagger may have relaxed the iterate
         # this rank's rows only (no gather: nothing proportional to the atom count per window)
         self.theta_accepted[tags], self.rate_accepted[tags] = theta, rate
@@ -571,19 +574,46 @@ class ThermalFix(SinterFix):
     def _refresh(self, comm, tags) -> None:
         """Rows of ``tags`` (this rank's atoms now) up to date: the accepted values of atoms that
         changed rank since the last accept come from the rank that owned them then; only those
-        atoms are exchanged (collective)."""
+        atoms are exchanged (collective). O(own atoms): membership by two per-tag flags, no sort
+        or set operation over the rank's atoms (np.setdiff1d/union1d were ~2 ms per call at
+        1e4 own atoms, 4-5 calls per window)."""
         if self.owned is None or comm.Get_size() == 1:
             return   # one rank: no atom changes rank, and the exchange below would change nothing
-        pos = np.minimum(np.searchsorted(self.owned, tags), max(len(self.owned) - 1, 0))
-        arrived = tags[~(self.owned[pos] == tags)] if len(self.owned) else tags
-        departed = np.setdiff1d(self.owned, tags, assume_unique=True)
+        mine = self._owned_flags()
+        arrived = tags[~mine[tags]]
+        here = self._scratch_flags
+        here[tags] = True
+        departed = self.owned[~here[self.owned]]
+        here[tags] = False
         offered = (departed, self.theta_accepted[departed], self.rate_accepted[departed])
-        parts = comm.allgather(offered) if comm.Get_size() > 1 else [offered]
+        parts = comm.allgather(offered)
         got = [np.concatenate([p[k] for p in parts]) for k in range(3)]
-        here = np.isin(got[0], arrived)
-        self.theta_accepted[got[0][here]] = got[1][here]
-        self.rate_accepted[got[0][here]] = got[2][here]
-        self.owned = np.union1d(self.owned, got[0][here])
+        take = np.isin(got[0], arrived)
+        if not take.any():
+            return
+        new = got[0][take]
+        self.theta_accepted[new] = got[1][take]
+        self.rate_accepted[new] = got[2][take]
+        new = np.sort(new)
+        self.owned = np.insert(self.owned, np.searchsorted(self.owned, new), new)   # stays sorted
+        mine[new] = True
+        self._flags_of = self.owned
+
+    def _owned_flags(self) -> np.ndarray:
+        """Per tag, whether its row is in ``self.owned`` (kept in step with it: rebuilt only
+        when ``owned`` was replaced, clearing the former rows, not the whole array)."""
+        size = len(self.theta_accepted)
+        flags = getattr(self, "_flags", None)
+        if flags is None or len(flags) != size:
+            flags = self._flags = np.zeros(size, dtype=bool)
+            self._scratch_flags = np.zeros(size, dtype=bool)
+            self._flags_of = None
+        if self._flags_of is not self.owned:
+            if self._flags_of is not None:
+                flags[self._flags_of] = False
+            flags[self.owned] = True
+            self._flags_of = self.owned
+        return flags
 
     def share_state(self, comm) -> None:
         """Every rank's up-to-date rows into every rank's tag-indexed arrays, so that they hold
