@@ -357,7 +357,9 @@ class ElectricFix(SinterFix):
     def _solve_local(self, ctx, g) -> None:
         """Distributed: rows of this rank's own atoms, ghosts by LAMMPS's communication."""
         eng = ctx.engine
-        theta = g.spread(eng.field("temperature")) if "temperature" in eng.fields else None
+        # sigma(theta) only with a material or a sigma_law: else no ghost exchange for theta
+        depends = self.materials is not None or self.sigma_law[0] != "constant"
+        theta = g.spread(eng.field("temperature")) if depends and "temperature" in eng.fields else None
         sigma = self.conductivity(g, theta)
         a, area = g.pair_geometry()   # shared with sinter/thermal: once per graph
         touching = {w: g.walls[w] for w in self.walls}
