@@ -957,7 +957,7 @@ class FieldComm:
         self._pcg.restype = ctypes.c_int
         self._pcg.argtypes = ([ctypes.c_void_p, ctypes.c_char_p, ctypes.c_long] + [ctypes.c_void_p] * 3
                               + [ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 5
-                              + [ctypes.c_double, ctypes.c_long, ctypes.c_int, ctypes.c_double]
+                              + [ctypes.c_double, ctypes.c_long, ctypes.c_int, ctypes.c_double, ctypes.c_long]
                               + [ctypes.c_void_p, ctypes.c_void_p])
         self._components = lib.sinter_components
         self._components.restype = ctypes.c_long
@@ -1060,7 +1060,7 @@ class FieldComm:
         return self.topology if self._pairs is not None and i is self._pairs[0] else None
 
     def pcg(self, i, j, w, nslots: int, free, extra, diagonal, b, x0, rtol: float, maxiter: int,
-            preconditioner: str = "jacobi", omega: float = 1.0):
+            preconditioner: str = "jacobi", omega: float = 1.0, pattern_key: int | None = None):
         """Preconditioned CG of (diag(extra) + L)_FF x = b on own rows, compiled, with LAMMPS's
         ghost exchange and MPI reductions inside (collective; fixes/distributed.py pcg is the same
         algorithm in numpy, fixes/plugin/sinter_precond.h the preconditioners).
@@ -1086,6 +1086,9 @@ class FieldComm:
             factor, plain or modified (run in Eisenstat's form; fixes/plugin/sinter_precond.h).
         omega : float
             MIC0's and MDIC's relaxation (dimensionless, 0..1).
+        pattern_key : int, optional
+            A number that names these contacts (:meth:`topology_of`): the preconditioner keeps
+            its sparsity pattern while it and the free rows stay the same; None: rebuilt.
 
         Returns
         -------
@@ -1109,7 +1112,8 @@ class FieldComm:
         status = self._pcg(self._handle, self._id, len(i), i.ctypes.data, j.ctypes.data, arrays[0].ctypes.data,
                            len(mask), nslots, mask.ctypes.data, arrays[1].ctypes.data, arrays[2].ctypes.data,
                            arrays[3].ctypes.data, x.ctypes.data, float(rtol), int(maxiter),
-                           PRECONDITIONERS.index(preconditioner), float(omega), stats.ctypes.data,
+                           PRECONDITIONERS.index(preconditioner), float(omega),
+                           -1 if pattern_key is None else int(pattern_key), stats.ctypes.data,
                            residual.ctypes.data)
         if status == -1:
             raise RuntimeError("fix SINTER/COMM is missing")

@@ -261,7 +261,8 @@ extern "C" int sinter_contacts_same(void *handle, const char *id, const int64_t 
    no Python per iteration. The operator is (diag(extra) + L)_FF: x zero outside the free own
    atoms is spread to the ghost slots, the Laplacian of this rank's contacts applied over all
    slots, ghost rows folded into owners. The preconditioner (sinter_precond.h: 0 Jacobi, 1 IC0,
-   2 MIC0 with relaxation omega, 3 DIC and 4 MDIC, run in Eisenstat's form) is built from this rank's block once per call: symmetric, so
+   2 MIC0 with relaxation omega, 3 DIC and 4 MDIC, run in Eisenstat's form) is built from this rank's block at every call (its
+   sparsity pattern kept while pattern_key, a number naming the contacts, or -1, and the free rows stay the same): symmetric, so
    beta = r.z / r_old.z_old. free: per own atom 1 = unknown; diagonal: the full diagonal of each
    own row (all ranks' contacts + extra); b, x (x0 in, solution out) per own atom. stats: 0
    iterations, 1 reductions, 2 doubles reduced, 3 pivots reset, then nanoseconds of this rank in
@@ -273,8 +274,8 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
                                          const int64_t *cj, const double *w, long nlocal, long nslots,
                                          const unsigned char *is_free, const double *extra,
                                          const double *diagonal, const double *b, double *x, double rtol,
-                                         long maxiter, int preconditioner, double omega, long *stats,
-                                         double *residual)
+                                         long maxiter, int preconditioner, double omega, long pattern_key,
+                                         long *stats, double *residual)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
@@ -291,7 +292,7 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   // ghost row of a product is zero: the forward and reverse exchanges would change nothing
   bool ghosts_read = lmp->comm->nprocs > 1;
   for (long k = 0; k < m && !ghosts_read; k++) ghosts_read = cj[k] >= nlocal || ci[k] >= nlocal;
-  const long resets = precond.build(preconditioner, omega, m, ci, cj, w, nlocal, is_free, diagonal);
+  const long resets = precond.build(preconditioner, omega, m, ci, cj, w, nlocal, is_free, diagonal, pattern_key);
   if (resets < 0) return -2;
   setup_ns = since(t_setup);
   // every element is written before it is read (ghost slots by the forward exchange)
@@ -458,7 +459,7 @@ extern "C" int sinter_pcg(void *handle, const char *id, long m, const int64_t *c
 {
   long all[11];
   const int status = sinter_pcg_preconditioned(handle, id, m, ci, cj, w, nlocal, nslots, is_free, extra, diagonal,
-                                               b, x, rtol, maxiter, SinterPrecond::JACOBI, 1.0, all, residual);
+                                               b, x, rtol, maxiter, SinterPrecond::JACOBI, 1.0, -1, all, residual);
   std::copy(all, all + 3, stats);
   return status;
 }

@@ -8,13 +8,13 @@
 
 namespace SinterPrecond {
 
-bool LocalPreconditioner::same_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal,
-                                        const unsigned char *is_free) const
+bool LocalPreconditioner::same_pattern(long key, long m, long nlocal, const unsigned char *is_free) const
 {
-  return pattern_valid_ && m == (long) pattern_i_.size() && nlocal == n_ &&
-         std::equal(is_free, is_free + nlocal, free_.begin()) && std::equal(ci, ci + m, pattern_i_.begin()) &&
-         std::equal(cj, cj + m, pattern_j_.begin());
+  return pattern_valid_ && key >= 0 && key == pattern_key_ && m == pattern_m_ && nlocal == n_ &&
+         std::equal(is_free, is_free + nlocal, free_.begin());
 }
+
+template <class T> static void release(std::vector<T> &v) { std::vector<T>().swap(v); }
 
 void LocalPreconditioner::order_rows(long m, const int64_t *ci, const int64_t *cj, const double *w, long nlocal,
                                       const unsigned char *is_free, const double *diagonal, bool by_levels)
@@ -75,6 +75,12 @@ void LocalPreconditioner::order_rows(long m, const int64_t *ci, const int64_t *c
     for (long s = 0; s < nlocal; s++) start[(level[s] < 0 ? deepest + 1 : level[s]) + 1]++;
     for (long l = 0; l + 1 < (long) start.size(); l++) start[l + 1] += start[l];
     for (long s = 0; s < nlocal; s++) order_[start[level[s] < 0 ? deepest + 1 : level[s]]++] = (int) s;
+    release(adj);
+    release(ptr);
+    release(inner);
+    release(level);
+    release(queue);
+    release(start);
   }
   for (long s = 0; s < nlocal; s++) rank_[order_[s]] = (int) s;
   identity_order_ = true;
@@ -91,26 +97,25 @@ void LocalPreconditioner::build_pattern(long m, const int64_t *ci_in, const int6
   // ascending). What each contact's weight adds to is kept (contact_lower_), so a solve on the
   // same pattern only refills values.
   n_ = nlocal;
+  pattern_m_ = m;
   free_.assign(is_free_in, is_free_in + nlocal);
-  pattern_i_.assign(ci_in, ci_in + m);
-  pattern_j_.assign(cj_in, cj_in + m);
   // rows in the preconditioner's order (rank_: LAMMPS's index -> row); ghost slots excluded
   pfree_.resize(nlocal);
   for (long s = 0; s < nlocal; s++) pfree_[rank_[s]] = is_free_in[s];
   const unsigned char *is_free = pfree_.data();
-  std::vector<int> &lo = work_lo_, &hi = work_hi_;    // per contact: its two rows; hi -1 outside
-  lo.resize(m);
-  hi.resize(m);
-  lower_ptr_.assign(nlocal + 1, 0);
-  for (long k = 0; k < m; k++) {
-    hi[k] = -1;
-    if (cj_in[k] >= nlocal || ci_in[k] == cj_in[k]) continue;
+  // a contact's two rows in the block, or false outside it
+  auto rows = [&](long k, int &lo, int &hi) {
+    if (cj_in[k] >= nlocal || ci_in[k] == cj_in[k]) return false;
     const int a = rank_[ci_in[k]], b = rank_[cj_in[k]];
-    if (!is_free[a] || !is_free[b]) continue;
-    lo[k] = std::min(a, b);
-    hi[k] = std::max(a, b);
-    lower_ptr_[hi[k] + 1]++;
-  }
+    if (!is_free[a] || !is_free[b]) return false;
+    lo = std::min(a, b);
+    hi = std::max(a, b);
+    return true;
+  };
+  lower_ptr_.assign(nlocal + 1, 0);
+  int lo, hi;
+  for (long k = 0; k < m; k++)
+    if (rows(k, lo, hi)) lower_ptr_[hi + 1]++;
   for (long s = 0; s < nlocal; s++) lower_ptr_[s + 1] += lower_ptr_[s];
   const long entries = lower_ptr_[nlocal];
   std::vector<int> &contact = work_contact_;
@@ -119,9 +124,9 @@ void LocalPreconditioner::build_pattern(long m, const int64_t *ci_in, const int6
   contact.resize(entries);
   fill.assign(lower_ptr_.begin(), lower_ptr_.end() - 1);
   for (long k = 0; k < m; k++)
-    if (hi[k] >= 0) {
-      const long p = fill[hi[k]]++;
-      lower_col_[p] = lo[k];
+    if (rows(k, lo, hi)) {
+      const long p = fill[hi]++;
+      lower_col_[p] = lo;
       contact[p] = (int) k;
     }
   contact_lower_.assign(m, -1);
@@ -164,13 +169,16 @@ void LocalPreconditioner::build_pattern(long m, const int64_t *ci_in, const int6
       upper_col_[t] = (int) s;
       lower_to_upper_[p] = (int) t;
     }
+  // the build's work arrays go: the kept pattern is what a solve needs
+  release(contact);
+  release(fill);
   pattern_valid_ = true;
   pattern_builds_++;
 }
 
 long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *ci, const int64_t *cj,
                                 const double *w, long nlocal, const unsigned char *is_free,
-                                const double *diagonal)
+                                const double *diagonal, long pattern_key)
 {
   if (kind < JACOBI || kind > MDIC) return -1;
   kind_ = kind;
@@ -183,22 +191,27 @@ long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *c
       if (is_free[s] && diagonal[s] > 0.0) inverse_diagonal_[s] = 1.0 / diagonal[s];
     return 0;
   }
-  if (!same_pattern(m, ci, cj, nlocal, is_free) || pattern_kind_ != kind) {
+  if (!same_pattern(pattern_key, m, nlocal, is_free) || pattern_kind_ != kind) {
     order_rows(m, ci, cj, w, nlocal, is_free, diagonal, kind == DIC || kind == MDIC);
     build_pattern(m, ci, cj, nlocal, is_free);
     pattern_kind_ = kind;
+    pattern_key_ = pattern_key;
   }
   // from here on rows are in the preconditioner's order
   pdiag_.resize(nlocal);
   for (long s = 0; s < nlocal; s++) pdiag_[rank_[s]] = diagonal[s];
   is_free = pfree_.data();
   diagonal = pdiag_.data();
-  // A's values on the kept pattern (duplicates summed in contact order, as the merge did)
+  // A's values on the kept pattern (duplicates summed in contact order, as the merge did); DIC
+  // and MDIC keep them only scaled (lower_scaled_, scaled in place below), the others in lower_val_
   const long nnz = lower_ptr_[nlocal];
-  lower_val_.assign(nnz, 0.0);
+  const bool diagonal_only = kind == DIC || kind == MDIC;
+  std::vector<double> &values = diagonal_only ? lower_scaled_ : lower_val_;
+  values.assign(nnz, 0.0);
   for (long k = 0; k < m; k++)
-    if (contact_lower_[k] >= 0) lower_val_[contact_lower_[k]] -= w[k];
-  if (kind == DIC || kind == MDIC) {
+    if (contact_lower_[k] >= 0) values[contact_lower_[k]] -= w[k];
+  if (diagonal_only) {
+    release(lower_val_);
     // D-ILU: only the diagonal changes, d_i = a_ii - sum_k a_ik^2 / d_k; L keeps A's values.
     // MDIC: d_i = a_ii - sum_k (a_ik / d_k) (a_ik + omega (sum_{j > k, j != i} a_kj)), the
     // row sums of W D^-1 W^T equal to A's at omega = 1 (upper_sum: each row's upper part)
@@ -206,20 +219,19 @@ long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *c
     std::vector<double> &upper_sum = work_sum_;
     upper_sum.assign(nlocal, 0.0);
     for (long i = 0; i < nlocal; i++)    // row k's upper part: the entries of L in column k
-      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) upper_sum[lower_col_[p]] += lower_val_[p];
+      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) upper_sum[lower_col_[p]] += values[p];
     std::vector<double> &pivot = dic_pivot_;
     pivot.assign(nlocal, 0.0);
     // W's rows and columns scaled by 1 / d' of their row, for the triangular solves of
     // eisenstat_cg (no division on the chain from one row's value to the next); filled in the
-    // same pass, as each pivot is known
-    lower_scaled_.resize(nnz);
+    // same pass, as each pivot is known (row i's own entries are read unscaled, then scaled)
     upper_scaled_.resize(nnz);
     long resets = 0;
     for (long i = 0; i < nlocal; i++) {
       if (!is_free[i]) continue;
       double d = diagonal[i];
       for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) {
-        const double a = lower_val_[p];
+        const double a = values[p];
         const int k = lower_col_[p];
         d -= a * inverse_diagonal_[k] * (a + relax * (upper_sum[k] - a));
         upper_scaled_[lower_to_upper_[p]] = a * inverse_diagonal_[k];
@@ -231,7 +243,7 @@ long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *c
       pivot[i] = d;
       const double inv = 1.0 / d;
       inverse_diagonal_[i] = inv;
-      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) lower_scaled_[p] = lower_val_[p] * inv;
+      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) values[p] *= inv;
     }
     return resets;
   }
@@ -306,17 +318,16 @@ void LocalPreconditioner::apply_ordered(const double *r, double *z) const
 {
   const long n = n_;
   const unsigned char *is_free = pfree_.data();
-  if (kind_ == DIC || kind_ == MDIC) {    // z = W^-T D' W^-1 r: forward, scale, backward by columns
+  if (kind_ == DIC || kind_ == MDIC) {    // z = W^-T D' W^-1 r: forward, scale, backward (scaled triangles)
     for (long i = 0; i < n; i++) {
-      double s = is_free[i] ? r[i] : 0.0;
-      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) s -= lower_val_[p] * z[lower_col_[p]];
-      z[i] = s * inverse_diagonal_[i];
+      double s = is_free[i] ? r[i] * inverse_diagonal_[i] : 0.0;
+      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) s -= lower_scaled_[p] * z[lower_col_[p]];
+      z[i] = s;
     }
-    for (long i = 0; i < n; i++) z[i] *= dic_pivot_[i];
     for (long i = n - 1; i >= 0; i--) {
-      z[i] *= inverse_diagonal_[i];
-      const double zi = z[i];
-      for (long p = lower_ptr_[i]; p < lower_ptr_[i + 1]; p++) z[lower_col_[p]] -= lower_val_[p] * zi;
+      double s = dic_pivot_[i] * z[i] * inverse_diagonal_[i];
+      for (long p = upper_ptr_[i + 1] - 1; p >= upper_ptr_[i]; p--) s -= upper_scaled_[p] * z[upper_col_[p]];
+      z[i] = s;
     }
     return;
   }
@@ -355,12 +366,12 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   // every element is written before it is read (ghost slots of `slots` by the forward
   // exchange), except `coupling`, which starts zero
   for (std::vector<double> *v : {&cg_e_, &cg_shift_, &cg_u_, &cg_yhat_, &cg_r_, &cg_p_, &cg_q_, &cg_ap_, &cg_bhat_,
-                                 &cg_t_, &cg_x_})
+                                 &cg_t_})
     v->resize(n);
   cg_slots_.resize(nslots);
   cg_coupling_.assign(nslots, 0.0);
   std::vector<double> &e = cg_e_, &shift = cg_shift_, &u = cg_u_, &yhat = cg_yhat_, &r = cg_r_, &p = cg_p_,
-                      &q = cg_q_, &ap = cg_ap_, &bhat = cg_bhat_, &t = cg_t_, &xo = cg_x_, &slots = cg_slots_,
+                      &q = cg_q_, &ap = cg_ap_, &bhat = cg_bhat_, &t = cg_t_, &slots = cg_slots_,
                       &coupling = cg_coupling_;
   for (long i = 0; i < n; i++) {
     e[i] = is_free[i] ? std::sqrt(d[i]) : 0.0;
@@ -411,9 +422,11 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   // ghost slots)
   // the per-row constants of the product, scaled by 1 / d' once per solve (zero on held rows,
   // whose CSR rows are empty too: there every quantity below comes out 0 without a branch)
+  // x in the preconditioner's order shares ap's storage: it is needed only where ap is not (the
+  // start, and the solution formed at a convergence check, before the next product rewrites ap)
+  std::vector<double> &xo = ap;
   cg_ed_.resize(n);
-  cg_sd_.resize(n);
-  double *ed = cg_ed_.data(), *sd = cg_sd_.data();
+  double *ed = cg_ed_.data(), *sd = shift.data();    // shift is needed only scaled: in place
   for (long i = 0; i < n; i++) {
     ed[i] = e[i] * inv_d[i];
     sd[i] = shift[i] * inv_d[i];
@@ -482,9 +495,9 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   // yhat0 = E^-1 W^T x0 (W^T x0 = D' x0 + L^T x0); bhat = E W^-1 b
   for (long i = 0; i < n; i++) xo[i] = is_free[i] ? x[order[i]] : 0.0;
   for (long i = 0; i < n; i++) u[i] = d[i] * xo[i];
-  for (long i = 0; i < n; i++)
+  for (long i = 0; i < n; i++)    // L^T x0 by rows of L (L's values are the scaled ones times d')
     if (is_free[i])
-      for (long k = lower_ptr_[i]; k < lower_ptr_[i + 1]; k++) u[lower_col_[k]] += lower_val_[k] * xo[i];
+      for (long k = lower_ptr_[i]; k < lower_ptr_[i + 1]; k++) u[lower_col_[k]] += lower_scaled_[k] * (d[i] * xo[i]);
   for (long i = 0; i < n; i++) yhat[i] = is_free[i] ? u[i] / e[i] : 0.0;
   for (long i = 0; i < n; i++) r[i] = is_free[i] ? b[order[i]] : 0.0;
   forward(r.data(), u.data());

@@ -71,11 +71,13 @@ struct Exchange {
 class LocalPreconditioner {
  public:
   /* Build from this rank's contacts (ci own, cj own or ghost slot, weights w), the free mask of
-     the nlocal own rows and their full diagonal (the pattern and row order reused when ci, cj
-     and the mask equal the last build's). Returns the number of pivots that had to be reset
+     the nlocal own rows and their full diagonal. pattern_key: a number that is the same only
+     for the same contacts (coupler/engine.py FieldComm.topology), or -1 (unknown); the pattern
+     and row order are reused when it, the contact count and the free mask equal the last
+     build's, else rebuilt. Returns the number of pivots that had to be reset
      (see MIC0), or -1 for an unknown kind. */
   long build(int kind, double omega, long m, const int64_t *ci, const int64_t *cj, const double *w,
-             long nlocal, const unsigned char *is_free, const double *diagonal);
+             long nlocal, const unsigned char *is_free, const double *diagonal, long pattern_key = -1);
   /* z = M^-1 r on the nlocal own rows (zero outside the free rows). */
   void apply(const double *r, double *z) const;
   /* CG preconditioned by this DIC factor, in Eisenstat's form, to ||b - A x|| <= rtol ||b||
@@ -96,7 +98,7 @@ class LocalPreconditioner {
 
  private:
   /* Whether the contacts and free rows are those the kept pattern was built from. */
-  bool same_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal, const unsigned char *is_free) const;
+  bool same_pattern(long key, long m, long nlocal, const unsigned char *is_free) const;
   /* The preconditioner's row order (order_: row -> LAMMPS's slot, rank_ its inverse):
      LAMMPS's, or (by_levels) breadth-first levels from the block's boundary rows. */
   void order_rows(long m, const int64_t *ci, const int64_t *cj, const double *w, long nlocal,
@@ -116,10 +118,10 @@ class LocalPreconditioner {
   bool identity_order_ = true;
   std::vector<unsigned char> pfree_;     // free rows, in the preconditioner's order
   std::vector<double> pdiag_;            // the full diagonal, in that order
-  std::vector<int> work_lo_, work_hi_, work_contact_;
+  std::vector<int> work_contact_;
   mutable std::vector<double> apply_r_, apply_z_;
   long pattern_builds_ = 0;
-  std::vector<int64_t> pattern_i_, pattern_j_;
+  long pattern_key_ = -1, pattern_m_ = -1;    // the contacts' topology number, their count
   std::vector<int> contact_lower_;       // per contact: its entry of L, or -1 (outside the block)
   std::vector<long> upper_ptr_;          // L^T (CSR rows, columns ascending)
   std::vector<int> upper_col_;
@@ -138,7 +140,7 @@ class LocalPreconditioner {
   std::vector<int> work_col_;
   std::vector<double> work_val_;
   // eisenstat_cg's work vectors, kept between solves (grown with the graph, never shrunk)
-  std::vector<double> cg_e_, cg_shift_, cg_u_, cg_yhat_, cg_r_, cg_p_, cg_q_, cg_ap_, cg_bhat_, cg_t_, cg_x_, cg_ed_, cg_sd_, cg_slots_,
+  std::vector<double> cg_e_, cg_shift_, cg_u_, cg_yhat_, cg_r_, cg_p_, cg_q_, cg_ap_, cg_bhat_, cg_t_, cg_ed_, cg_slots_,
       cg_coupling_;
   std::vector<long> cg_cross_;
 };
