@@ -179,10 +179,9 @@ class LocalGraph:
         iterations : int
         residual : float
         """
-        topology = getattr(self.exchange, "topology_of", None)
         x, status, stats, residual = self.exchange.pcg(
             self.i, self.j, w, self.n, free, extra, diagonal, b, x0, rtol, maxiter, preconditioner, omega,
-            pattern_key=topology(self.i) if topology else None)
+            pattern_key=self.exchange.topology_of(self.i))   # the preconditioner's pattern kept per topology
         self.exchange.reductions += stats["reductions"]
         self.exchange.reduced_values += stats["reduced"]
         self.last_pcg = stats
