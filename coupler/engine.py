@@ -1087,8 +1087,9 @@ class FieldComm:
         omega : float
             MIC0's and MDIC's relaxation (dimensionless, 0..1).
         pattern_key : int, optional
-            A number that names these contacts (:meth:`topology_of`): the preconditioner keeps
-            its sparsity pattern while it and the free rows stay the same; None: rebuilt.
+            A number that names these contacts: the preconditioner keeps its sparsity pattern
+            while it and the free rows stay the same (default: :meth:`topology_of` ``i``; -1 or
+            no number: rebuilt at every call).
 
         Returns
         -------
@@ -1104,6 +1105,8 @@ class FieldComm:
         """
         from fixes.plugin import PRECONDITIONERS   # the plugin's numbering of them
 
+        if pattern_key is None:
+            pattern_key = self.topology_of(i)
         i, j = np.ascontiguousarray(i, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64)
         mask = np.ascontiguousarray(free, dtype=np.uint8)
         arrays = [self._checked(np.ascontiguousarray(a, dtype=float)) for a in (w, extra, diagonal, b)]

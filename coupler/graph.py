@@ -180,8 +180,7 @@ class LocalGraph:
         residual : float
         """
         x, status, stats, residual = self.exchange.pcg(
-            self.i, self.j, w, self.n, free, extra, diagonal, b, x0, rtol, maxiter, preconditioner, omega,
-            pattern_key=self.exchange.topology_of(self.i))   # the preconditioner's pattern kept per topology
+            self.i, self.j, w, self.n, free, extra, diagonal, b, x0, rtol, maxiter, preconditioner, omega)
         self.exchange.reductions += stats["reductions"]
         self.exchange.reduced_values += stats["reduced"]
         self.last_pcg = stats
