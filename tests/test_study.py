@@ -2,10 +2,10 @@
 and the README's accuracy section regenerated from the committed results.csv.
 
 The quick study (coupler/study/ladder.py: lammps_inputs/in.study_bed, 88 particles pre-packed as an
-fcc lattice, the platen pressing, all effects, 0.3 s; windows 0.01 and 0.005 s at the step 3.125e-4 s,
-reference 0.00125 s at that step, check 0.000625 s at half of it, a step ladder point at 6.25e-4 s;
-the paper's walls, conducting walls, and the paper's walls with a contact event) runs 29 real
-``sinter run``s, ~45 s of CPU (measured; the fixture runs it once).
+fcc lattice, the platen pressing, all effects, unequal electrode currents, 0.15 s; windows 0.01 and
+0.005 s at the step 3.125e-4 s, reference 6.25e-4 s, check 3.125e-4 s at the same step, a step
+ladder point at 6.25e-4 s; the paper's walls, conducting walls, and the paper's walls with a contact
+event) runs 30 real ``sinter run``s, ~25 s of CPU (measured; the fixture runs it once).
 """
 from __future__ import annotations
 
@@ -32,13 +32,18 @@ SPLITTING_MAX = 1e-6
 LOOSE_OVER_FIXED_MIN = 1e3
 # A round-off change of the initial state (1e-14) measured to move every observable of the
 # pre-packed bed by at most 6e-14 (the poured in.zohdi2014: 2e-11); 1e-9 allows 1e4 times more
-# amplification and is still below every window error the quick study reports (>= 6e-8).
+# amplification and is still far below every window error the quick study reports (>= 1e-6).
 NOISE_FLOOR_MAX = 1e-9
 # The contact event's discontinuity (the paper's wall rule and the current switch at a window's
-# end) measured to leave the reference's own error in the mean temperature curve 3e5 times the
-# smooth scene's (1.3e-2 against 4.2e-8); 100 is far below that and far above what two smooth
-# scenes differ by.
-EVENT_OVER_SMOOTH_MIN = 100.0
+# end) measured to leave the reference's own error in the mean temperature curve 180 times the
+# smooth scene's (5.2e-3 against 2.9e-5); 20 is well below that and far above what the two smooth
+# scenes differ by (1.4x).
+EVENT_OVER_SMOOTH_MIN = 20.0
+# The stagger holds the fields over a window: first order in the window. Fixed-point's two-rung
+# orders in the quick study's smooth scenes measured 0.83 to 1.42 (the full study's five-rung fits
+# 1.01 to 1.34); an error floor or a self-comparison would give ~0, a wrong window axis a factor
+# off: [0.5, 2.0] tells them apart.
+ORDER_RANGE = (0.5, 2.0)
 # The trapezoidal heat update with conducting walls conserves energy but for the sparse solves'
 # residual (measured 5e-13 fixed-point, 1e-10 Aitken); 1e-8 is far above both, far below a leak.
 ENERGY_RESIDUAL_MAX = 1e-8
@@ -55,6 +60,22 @@ def test_order_fit_recovers_a_power_law_and_drops_unresolved_rungs():
     fit = orders.fit_order(h, errors * np.array([1.0, 1.1, 0.9, 1.0]), floor)
     assert fit["points"] == 3 and 1.0 < fit["order"] < 2.0 and fit["quality"] < 1.0
     assert math.isnan(orders.fit_order(h[:1], errors[:1])["order"])
+
+
+def test_bond_count_error_is_the_l1_delay_of_the_counts():
+    """Counts that step up by 1 every 0.1 s from 1 to 10, against the same counts a time d late:
+    int |n - n_ref| dt = 9 d over int n_ref dt = 5.5 on [0, 1), the error 9 d / 5.5 (first order in
+    the delay, where the max norm would stay 1 / 10)."""
+    from coupler.study.measures import count_curve_error
+
+    t = np.linspace(0.0, 1.0, 1001)
+    ref = np.minimum(np.floor(t * 10.0 + 1e-9) + 1.0, 10.0)
+    for d in (0.04, 0.02, 0.01):
+        late = np.minimum(np.floor((t - d) * 10.0 + 1e-9).clip(0.0) + 1.0, 10.0)
+        assert count_curve_error(t, late, t, ref) == pytest.approx(9.0 * d / 5.5, rel=1e-9)
+    coarse = t[::50]   # recorded at coarser window ends: held in between
+    assert count_curve_error(coarse, ref[::50], t, ref) == pytest.approx(0.0, abs=1e-12)
+    assert count_curve_error(t, ref, t, ref) == 0.0
 
 
 @pytest.mark.parametrize("r1, r2, d", [(0.075, 0.075, 0.12), (0.1, 0.05, 0.13), (0.1, 0.05, 0.03)])
@@ -89,7 +110,7 @@ def test_cheapest_setting_counts_the_reference_error_and_refuses_uncertifiable_t
 
 def test_every_window_is_a_whole_number_of_steps_and_no_run_shares_the_reference_window():
     """The study's steps divide every window of its ladder (a window ladder then changes the window
-    alone); the check halves the reference's window and step; only the default keeps the scene's step."""
+    alone); the check halves the reference's window alone; only the default keeps the scene's step."""
     scale = StepScale(20.0, 2.2929e-4)
     BASE = [["box_half_width", "0.32"]]   # noqa: N806 (a perturbation scales it)
     for quick in (True, False):
@@ -98,7 +119,7 @@ def test_every_window_is_a_whole_number_of_steps_and_no_run_shares_the_reference
         assert {"paper", CW} <= set(ladder.scenes) and any(s in ladder.scenes for s in EVENT_SCENES)
         for scene in ladder.scenes:
             ref, check = ladder.references(scene)
-            assert check.dt_max == ref.dt_max / 2 and check.step == ref.step / 2
+            assert check.dt_max == ref.dt_max / 2 and check.step == ref.step   # the window alone
             for s in ladder.settings:
                 if s.scene != scene:
                     continue
@@ -152,7 +173,13 @@ def test_quick_study_reports_reference_noise_orders_and_targets(quick_study):
     assert {"paper", CW, EVENT_SCENES[0]} <= set(scenes)
     for scene in scenes:
         ref, check = res.reference(scene), res.reference(scene, "check")
-        assert check["dt_max"] == ref["dt_max"] / 2 and check["step"] == ref["step"] / 2
+        assert check["dt_max"] == ref["dt_max"] / 2 and check["step"] == ref["step"]
+        # the reference's own error: in the window (its check), in the step (the rungs' step halved
+        # at the paper's window), and their sum, which the targets count
+        for n in names:
+            part = {r["role"]: r["value"] for r in res.of("reference error", scene=scene, observable=n)}
+            assert set(part) == {"window", "step", "total"}, part
+            assert part["total"] == pytest.approx(part["window"] + part["step"], rel=1e-5, abs=1e-300)
         # every run but the default ran at the step it was set to (a rejected window is redone
         # smaller, so the mean step is at most the set one)
         for r in res.of("run", scene=scene):
@@ -202,6 +229,19 @@ def test_quick_study_reference_is_finer_than_the_ladder_in_the_smooth_scenes(qui
                 assert ROUND_OFF_ERROR < own < error, (scene, name, r["setting"], own, error)
     smooth, event = (res.value("reference error", scene=s, observable="theta mean") for s in ("paper", EVENT_SCENES[0]))
     assert event >= EVENT_OVER_SMOOTH_MIN * smooth, (event, smooth)
+
+
+def test_quick_study_separates_the_reference_and_measures_first_order(quick_study):
+    """In both smooth scenes the reference's own error in the window (against its check at half its
+    window, the same step) is at most SMALL of the smallest ladder error in every observable
+    (measured at most 0.084), and fixed-point's order in the window is first order."""
+    _, res, _ = quick_study
+    for scene in ("paper", CW):
+        for obs in OBSERVABLES:
+            ratio = res.one("reference ratio", scene=scene, observable=obs.name)
+            assert ratio["value"] <= SMALL, (scene, obs.name, ratio)
+            order = res.one("order", scene=scene, coupling="fixed-point", tol=1e-8, observable=obs.name)
+            assert ORDER_RANGE[0] <= order["value"] <= ORDER_RANGE[1], (scene, obs.name, order)
 
 
 def test_quick_study_regenerates_a_readme_from_its_csv(quick_study, tmp_path):
