@@ -368,7 +368,10 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     else:
         w, extra, diagonal, rhs, x0, slots, base = kernels.trapezoid_prepare(
             *network_args, theta_star, capacity_rate, theta_now, rate_now, joule_next, phi)
-    maxiter = max(100, 10 * int(g.allmax(float(np.count_nonzero(~is_held)))))
+    if kept is not None:   # the same held particles on every rank: the same cap, no reduction
+        maxiter = kept["maxiter"]
+    else:
+        maxiter = max(100, 10 * int(g.allmax(float(np.count_nonzero(~is_held)))))
     x, status, iterations, residual = g.compiled_pcg(w, ~is_held, extra, diagonal, rhs, x0, rtol, maxiter)
     if status == 2:
         raise RuntimeError("distributed CG broke down (p.Ap <= 0); is the matrix SPD?")
@@ -380,7 +383,7 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     if memo is not None:   # references, not copies: the inputs are the caller's and not changed
         memo.clear()
         memo.update(network=weakref.ref(network), phi=phi, rtol=rtol, state=state, joule=joule_next,
-                    extra=extra, diagonal=diagonal, x0=x0, base=base, step=step)
+                    extra=extra, diagonal=diagonal, x0=x0, base=base, maxiter=maxiter, step=step)
     return step
 
 
