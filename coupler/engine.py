@@ -918,6 +918,11 @@ class Engine:
         self._lmp.set_fix_external_callback(fix_id, lambda _c, step, n, tag, x, f: callback(step, n, tag, x, f))
 
 
+#: FieldComm.contacts' arrays hold the last count plus 1/CONTACT_MARGIN of it (and 64): a graph
+#: whose contacts grew by more makes the plugin walk the neighbour list twice
+CONTACT_MARGIN = 16
+
+
 class FieldComm:
     """Ghost exchange and contact finding of the plugin's fix SINTER/COMM (ctypes on the loaded
     plugin library; fixes/plugin/fix_sinter_comm.h). Every rank calls every method together.
@@ -940,10 +945,10 @@ class FieldComm:
         self._reverse.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_int]
         self._counts = lib.sinter_comm_counts
         self._counts.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
-        self._find, self._copy = lib.sinter_contacts_find, lib.sinter_contacts_copy
-        self._find.restype = self._copy.restype = ctypes.c_long
-        self._find.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
-        self._copy.argtypes = [ctypes.c_void_p, ctypes.c_char_p] + [ctypes.c_void_p] * 5
+        self._fill = lib.sinter_contacts_fill
+        self._fill.restype = ctypes.c_long
+        self._fill.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_long] + [ctypes.c_void_p] * 5
+        self._contact_capacity = 0   # the arrays of the next find: the last count and a margin
         self._pcg = lib.sinter_pcg_preconditioned
         self._pcg.restype = ctypes.c_int
         self._pcg.argtypes = ([ctypes.c_void_p, ctypes.c_char_p, ctypes.c_long] + [ctypes.c_void_p] * 3
@@ -1014,14 +1019,18 @@ class FieldComm:
         (ndarray, ndarray, ndarray, ndarray, ndarray) or None
             None when the pair style has no neighbour list of its own (e.g. hybrid).
         """
-        n = self._find(self._handle, self._id)
-        if n < 0:
-            return None
-        i, j = np.empty(n, dtype=np.int32), np.empty(n, dtype=np.int32)
-        d, a, area = np.empty(n), np.empty(n), np.empty(n)
-        self._copy(self._handle, self._id, i.ctypes.data, j.ctypes.data, d.ctypes.data, a.ctypes.data,
-                   area.ctypes.data)
-        return i.astype(np.int64), j.astype(np.int64), d, a, area
+        while True:   # the plugin writes into these arrays; too small: it counts, and again
+            capacity = self._contact_capacity
+            i, j = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
+            d, a, area = np.empty(capacity), np.empty(capacity), np.empty(capacity)
+            n = self._fill(self._handle, self._id, capacity, i.ctypes.data, j.ctypes.data, d.ctypes.data,
+                           a.ctypes.data, area.ctypes.data)
+            if n < 0:
+                return None
+            # a margin for contacts that form before the next find: a larger count costs a second pass
+            self._contact_capacity = max(self._contact_capacity, n + n // CONTACT_MARGIN + 64)
+            if n <= capacity:   # views of the first n: the pages of the margin are never touched
+                return i[:n], j[:n], d[:n], a[:n], area[:n]
 
     def pcg(self, i, j, w, nslots: int, free, extra, diagonal, b, x0, rtol: float, maxiter: int,
             preconditioner: str = "jacobi", omega: float = 1.0):

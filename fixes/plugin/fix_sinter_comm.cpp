@@ -69,14 +69,13 @@ void FixSinterComm::unpack_reverse_comm(int n, int *list, double *buf)
    lists it on both, and the rank keeps it where tag_i < tag_j. With an atom map the partner is
    recorded as the map's image of its tag (the owned atom when this rank owns it), so the values
    of one remote atom sit in one ghost slot and a periodic image of an own atom is the atom.
-   Returns the pair count, or -1 when the pair style has no neighbour list of its own. */
-long FixSinterComm::find_contacts()
+   The first `capacity` pairs are written into i, j, d, a, area (the caller's arrays: no copy is
+   kept here, so a graph costs its 40 B per contact once); the count is returned even when it
+   exceeds `capacity` (the caller then calls again with larger arrays), or -1 when the pair
+   style has no neighbour list of its own. */
+long FixSinterComm::find_contacts(long capacity, int64_t *ci, int64_t *cj, double *cd, double *ca,
+                                  double *carea)
 {
-  contact_i.clear();
-  contact_j.clear();
-  contact_d.clear();
-  contact_a.clear();
-  contact_area.clear();
   Pair *pair = force->pair;
   if (!pair || !pair->list) return -1;
   NeighList *list = pair->list;
@@ -90,6 +89,7 @@ long FixSinterComm::find_contacts()
   // both exchanges remain exact (every image is filled, every image's sum is folded back)
   const bool has_map = atom->map_style != Atom::MAP_NONE;
   if (!radius) return -1;
+  long count = 0;
   for (int ii = 0; ii < list->inum; ii++) {
     const int i = list->ilist[ii];
     const int *neighbours = list->firstneigh[i];
@@ -101,19 +101,22 @@ long FixSinterComm::find_contacts()
       const double reach = radius[i] + radius[j];
       if (d2 >= reach * reach) continue;
       if (tag[j] == tag[i]) continue;    // an atom touching its own periodic image: no exchange
-      int partner = has_map ? atom->map(tag[j]) : j;
-      if (partner < 0) partner = j;
-      contact_i.push_back(i);
-      contact_j.push_back(partner);
-      const double d = std::sqrt(d2);
-      // the operations of fixes/geometry.py pair_contact_area on d (so the same bits)
-      const double a2 = SinterGranular::zohdi_contact_radius_sq(d, radius[i], radius[j]);
-      contact_d.push_back(d);
-      contact_a.push_back(std::sqrt(a2));
-      contact_area.push_back(M_PI * a2);
+      if (count < capacity) {
+        int partner = has_map ? atom->map(tag[j]) : j;
+        if (partner < 0) partner = j;
+        const double d = std::sqrt(d2);
+        // the operations of fixes/geometry.py pair_contact_area on d (so the same bits)
+        const double a2 = SinterGranular::zohdi_contact_radius_sq(d, radius[i], radius[j]);
+        ci[count] = i;
+        cj[count] = partner;
+        cd[count] = d;
+        ca[count] = std::sqrt(a2);
+        carea[count] = M_PI * a2;
+      }
+      count++;
     }
   }
-  return (long) contact_i.size();
+  return count;
 }
 
 /* ---- C entry points for coupler/engine.py (ctypes; every rank calls them together) ------- */
@@ -161,30 +164,15 @@ extern "C" int sinter_comm_counts(void *handle, const char *id, long long *count
   return 0;
 }
 
-/* Find the touching pairs (see find_contacts); returns their count, or -1 (no such fix, or a
-   pair style without its own neighbour list: the caller falls back to compute pair/local). */
-extern "C" long sinter_contacts_find(void *handle, const char *id)
+/* The touching pairs into the caller's arrays (see find_contacts): returns their count (only
+   the first `capacity` written), or -1 (no such fix, or a pair style without its own neighbour
+   list: the caller falls back to compute pair/local). */
+extern "C" long sinter_contacts_fill(void *handle, const char *id, long capacity, int64_t *i, int64_t *j,
+                                     double *d, double *a, double *area)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
-  return fix->find_contacts();
-}
-
-/* Copy the pairs of the last sinter_contacts_find into i, j (int32), d, a and area (double). */
-extern "C" long sinter_contacts_copy(void *handle, const char *id, int *i, int *j, double *d, double *a,
-                                     double *area)
-{
-  FixSinterComm *fix = comm_fix(handle, id);
-  if (!fix) return -1;
-  const size_t n = fix->contact_i.size();
-  if (n) {
-    std::memcpy(i, fix->contact_i.data(), n * sizeof(int));
-    std::memcpy(j, fix->contact_j.data(), n * sizeof(int));
-    std::memcpy(d, fix->contact_d.data(), n * sizeof(double));
-    std::memcpy(a, fix->contact_a.data(), n * sizeof(double));
-    std::memcpy(area, fix->contact_area.data(), n * sizeof(double));
-  }
-  return (long) n;
+  return fix->find_contacts(capacity, i, j, d, a, area);
 }
 
 /* The matrix-free product of the distributed CG: y[s] = sum over contacts k touching slot s of

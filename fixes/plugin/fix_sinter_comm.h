@@ -19,6 +19,7 @@
 #include "fix.h"
 #include "sinter_precond.h"
 
+#include <cstdint>
 #include <vector>
 
 namespace LAMMPS_NS {
@@ -39,11 +40,10 @@ class FixSinterComm : public Fix {
   long long reverse_values;     // values packed by reverse comms so far
   long long exchanges;          // forward + reverse comm calls so far
 
-  // touching pairs of the last find_contacts(): local i (owned), partner j (local or ghost), d,
-  // contact radius a and area pi a^2 (eq 7-12, the pair style's zohdi_contact_radius_sq)
-  std::vector<int> contact_i, contact_j;
-  std::vector<double> contact_d, contact_a, contact_area;
-  long find_contacts();
+  // the touching pairs, written straight into the caller's arrays of `capacity` entries: local
+  // i (owned), partner j (local or ghost), d, contact radius a and area pi a^2 (eq 7-12, the
+  // pair style's zohdi_contact_radius_sq); no copy is kept here (the Python graph owns them)
+  long find_contacts(long capacity, int64_t *i, int64_t *j, double *d, double *a, double *area);
 
   // the compiled CG's preconditioner (sinter_pcg), kept so its buffers serve the next solve
   SinterPrecond::LocalPreconditioner preconditioner;
