@@ -728,12 +728,13 @@ class Engine:
         tags = self.tags()
         order = np.argsort(tags, kind="stable")
         self._checkpoints += 1
-        cp = Checkpoint(step=self.step, time=self.time, dt=self.dt, tags=tags[order].copy(), fresh=fresh,
+        # indexing by ``order`` copies already (a second .copy() was a transient of the whole state)
+        cp = Checkpoint(step=self.step, time=self.time, dt=self.dt, tags=tags[order], fresh=fresh,
                         serial=self._checkpoints)
         for name in DYNAMIC_ARRAYS:
-            cp.arrays[name] = self.atoms(name)[order].copy()
+            cp.arrays[name] = self.atoms(name)[order]
         for name in tuple(self._fields) + tuple(extra_fields):
-            cp.arrays["d_" + name] = self.field(name)[order].copy()
+            cp.arrays["d_" + name] = self.field(name)[order]
         self._contact_state("save")
         return cp
 

@@ -18,7 +18,6 @@ shares the outcome, so an unwritable folder is a clean error on every rank, not 
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import uuid
@@ -208,6 +207,9 @@ def _gather_by_tag(comm, cp) -> dict:
 
 
 def _sha256(path: str) -> str:
+    import hashlib   # here, not at the top: it loads OpenSSL's libcrypto (3.5 MiB resident), which
+    #                  a run that writes no restart (plain LAMMPS under sinter run) never needs
+
     digest = hashlib.sha256()
     with open(path, "rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):

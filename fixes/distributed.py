@@ -96,8 +96,8 @@ def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarr
     """
     values = np.array(values, dtype=float).reshape(g.nlocal, -1)
     if memo is not None:
-        edges = np.flatnonzero(connected_edge)
-        key = (g.tag, g.i[edges], g.j[edges], values)
+        # the whole contact list and the mask (no i[edges], j[edges]: two per-contact temporaries)
+        key = (g.tag, g.i, g.j, np.asarray(connected_edge, dtype=bool), values)
         same = "key" in memo and all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(key, memo["key"]))
         if g.allmax(float(not same)) == 0.0:
             return memo["result"].copy()
@@ -109,8 +109,16 @@ def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarr
     else:
         result = _cluster_max_numpy(g, connected_edge, values)
     if memo is not None:
-        memo["key"], memo["result"] = tuple(np.array(a) for a in key), result.copy()
+        memo["key"], memo["result"] = tuple(_compact(a) for a in key), result.copy()
     return result
+
+
+def _compact(values: np.ndarray) -> np.ndarray:
+    """A copy for cluster_max's memo, which only compares it: indices and ids as int32 when they
+    fit (half the memory of the graph's int64; at 5e4 spheres 2.3 MiB less)."""
+    small = values.dtype.kind == "i" and values.itemsize > 4 and (
+        values.size == 0 or (int(values.max()) < 2**31 and int(values.min()) >= -2**31))
+    return np.array(values, dtype=np.int32 if small else values.dtype)
 
 
 def _cluster_max_numpy(g, connected_edge, values) -> np.ndarray:

@@ -41,7 +41,7 @@ from fixes.base import SinterFix
 from fixes.distributed import PRECONDITIONERS, row_sum
 from fixes.geometry import wall_contact_area
 from fixes.linalg import PatternCache, SolverSettings
-from fixes.local_solves import nothing_to_solve, trapezoidal_step_local
+from fixes.local_solves import heat_rate_local, nothing_to_solve, trapezoidal_step_local
 
 
 @dataclass
@@ -354,6 +354,8 @@ class ThermalFix(SinterFix):
 
     # ---- stages ----------------------------------------------------------------------------
     def setup(self, ctx) -> None:
+        if self.distributed:
+            return self._setup_local(ctx, ctx.graph.local)
         g = ctx.graph
         theta = g.collect(ctx.engine.field("temperature")).copy()
         net, held, held_t = self.network(g, theta)
@@ -370,6 +372,33 @@ class ThermalFix(SinterFix):
         self.owned = None
         self.comm = ctx.comm
         self.power_accepted = float(np.sum(self.joule(ctx, g) + net.wall_power(theta)))
+
+    def _setup_local(self, ctx, g) -> None:
+        """setup() on own rows: the network and the heat rate from this rank's contacts (no
+        gathered contact graph: at 5e4 spheres the global view and its network were a 28 MiB
+        peak); only the per-atom results are gathered into the tag-indexed arrays (collective)."""
+        eng = ctx.engine
+        theta = np.array(eng.field("temperature"))
+        net, held, held_t = self.network(g)
+        theta[held] = held_t   # particles already touching a fixed wall take its temperature
+        eng.field("temperature")[...] = theta
+        heat = _own_joule(eng, g)
+        rate = heat_rate_local(g, theta, net, heat)
+        own = g.own
+        tags = g.gather(g.tag[own])
+
+        def by_tag(values):
+            return _by_tag(tags, g.gather(values))
+
+        self.rate_accepted, self.theta_accepted = by_tag(rate), by_tag(theta)
+        self.capacity_by_tag = by_tag(self.heat_capacity(g)[own])
+        self.mass_by_tag = by_tag(g.mass[own])
+        self.type_by_tag = by_tag(g.type[own]).astype(np.int64)
+        self.theta_initial = self.theta_accepted.copy()
+        self.owned = None
+        self.comm = ctx.comm
+        (power,) = g.allsum([np.sum(heat) + np.sum(net.wall_power(theta))])
+        self.power_accepted = float(power)
 
     def begin_run(self, ctx) -> None:
         """Temperatures set by script commands between runs become the accepted state (and

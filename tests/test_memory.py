@@ -86,3 +86,27 @@ def test_contacts_refilled_when_the_arrays_are_too_small(bed):
     for old, new in zip(before, after):
         np.testing.assert_array_equal(old, new)
     assert exchange._contact_capacity >= len(after[0])
+
+
+def test_cluster_memo_keeps_compact_copies_and_the_answer(bed):
+    """fixes.distributed.cluster_max's memo compares the whole contact list and the mask (int32
+    copies): a repeated call reuses the answer (one reduction, no search), a changed mask is
+    searched again; every answer equals the memo-free one per atom id."""
+    from fixes.distributed import cluster_max
+
+    g = build_graph(bed).local
+    values = np.zeros((g.nlocal, 1))
+    values[0, 0] = 1.0
+    connected = np.ones(g.ncontacts, dtype=bool)
+    memo = {}
+    first = cluster_max(g, connected, values, memo)
+    np.testing.assert_array_equal(first, cluster_max(g, connected, values))
+    assert memo["key"][1].dtype == np.int32 and memo["key"][0].dtype == np.int32
+    reductions = g.exchange.reductions
+    np.testing.assert_array_equal(cluster_max(g, connected, values, memo), first)
+    assert g.exchange.reductions == reductions + 1   # the memo's one agreement, no search passes
+    lonely = int(np.max(g.i))   # an atom cut off from the bed: its own cluster, without the value
+    connected[(g.i == lonely) | (g.j == lonely)] = False
+    cut = cluster_max(g, connected, values, memo)
+    np.testing.assert_array_equal(cut, cluster_max(g, connected, values))
+    assert lonely != 0 and cut[lonely, 0] == 0.0 and np.count_nonzero(cut[:, 0]) == g.nlocal - 1

@@ -14,7 +14,6 @@ source, the compiler flags or the LAMMPS wheel change. Typical use::
 """
 from __future__ import annotations
 
-import hashlib
 import os
 import pathlib
 import shutil
@@ -89,6 +88,9 @@ def _find_compiler() -> pathlib.Path:
 
 
 def _source_hash(compiler: pathlib.Path, include: pathlib.Path) -> str:
+    import hashlib   # here: it loads OpenSSL's libcrypto (3.5 MiB resident), which a run that
+    #                  does not build or load the plugin (plain LAMMPS under sinter run) never needs
+
     digest = hashlib.sha256()
     for path in source_files():
         digest.update(path.name.encode())
