@@ -79,7 +79,9 @@ def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarr
     spans). With the plugin loaded the whole search runs in its C++ (fixes/plugin/sinter_cluster.h),
     otherwise in numpy/scipy (:func:`_cluster_max_numpy`, the same passes). With ``memo`` (a dict
     the caller keeps), the last answer is reused when no rank's contacts, slots or values changed
-    (one reduction to agree on it).
+    (one reduction to agree on it); a graph whose topology the exchange numbers
+    (coupler.engine.FieldComm.topology_of) is compared by that number, the connected contacts
+    and the values, with no pass over its pairs.
 
     Parameters
     ----------
@@ -96,8 +98,14 @@ def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarr
     """
     values = np.array(values, dtype=float).reshape(g.nlocal, -1)
     if memo is not None:
-        # the whole contact list and the mask (no i[edges], j[edges]: two per-contact temporaries)
-        key = (g.tag, g.i, g.j, np.asarray(connected_edge, dtype=bool), values)
+        connected_edge = np.asarray(connected_edge, dtype=bool)
+        exchange = getattr(g, "exchange", None)
+        topology = exchange.topology_of(g.i) if hasattr(exchange, "topology_of") else None
+        if topology is not None:   # slots and pairs as in every graph of this number
+            key = (np.array([topology, g.nlocal, g.n]), connected_edge, values)
+        else:
+            edges = np.flatnonzero(connected_edge)
+            key = (g.tag, g.i[edges], g.j[edges], values)
         same = "key" in memo and all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(key, memo["key"]))
         if g.allmax(float(not same)) == 0.0:
             return memo["result"].copy()
@@ -109,16 +117,8 @@ def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarr
     else:
         result = _cluster_max_numpy(g, connected_edge, values)
     if memo is not None:
-        memo["key"], memo["result"] = tuple(_compact(a) for a in key), result.copy()
+        memo["key"], memo["result"] = tuple(np.array(a) for a in key), result.copy()
     return result
-
-
-def _compact(values: np.ndarray) -> np.ndarray:
-    """A copy for cluster_max's memo, which only compares it: indices and ids as int32 when they
-    fit (half the memory of the graph's int64; at 5e4 spheres 2.3 MiB less)."""
-    small = values.dtype.kind == "i" and values.itemsize > 4 and (
-        values.size == 0 or (int(values.max()) < 2**31 and int(values.min()) >= -2**31))
-    return np.array(values, dtype=np.int32 if small else values.dtype)
 
 
 def _cluster_max_numpy(g, connected_edge, values) -> np.ndarray:
@@ -167,16 +167,18 @@ class RowLaplacian:
         Added to the diagonal (capacities, electrode or wall conductances).
     patterns : fixes.linalg.PatternCache, optional
         Where the own block's CSR pattern is kept between calls.
+    degree : ndarray, shape (nlocal,), optional
+        ``row_sum(g, w)`` when the caller has it already (e.g. from a fused compiled pass).
     """
 
-    def __init__(self, g, w, free, extra=None, patterns: PatternCache | None = None):
+    def __init__(self, g, w, free, extra=None, patterns: PatternCache | None = None, degree=None):
         self.g = g
         self.w = np.ascontiguousarray(w, dtype=float)
         self.free = np.asarray(free, dtype=bool)
         self.extra = np.zeros(g.nlocal) if extra is None else np.asarray(extra, dtype=float)
         self.patterns = patterns
         # the full diagonal of the own rows: the degrees summed over every rank's contacts
-        self.diagonal = row_sum(g, self.w) + self.extra
+        self.diagonal = (row_sum(g, self.w) if degree is None else degree) + self.extra
         self.own_free = np.flatnonzero(self.free)
         self.products = 0
 
@@ -315,7 +317,9 @@ def pcg(op: RowLaplacian, b, x0=None, preconditioner: BlockPreconditioner | str 
         rank's own block, its diagonal, its incomplete Cholesky factor IC(0), the modified one
         MIC(0) relaxed by MIC_RELAXATION, or the diagonal-only D-ILU, plain or modified as
         MIC(0) (DIC, MDIC: CG in Eisenstat's form, an iteration for the cost of a Jacobi one;
-        fixes/plugin/sinter_precond.h), built in the plugin once per solve.
+        fixes/plugin/sinter_precond.h), built in the plugin: its sparsity pattern (and DIC's and
+        MDIC's row order) kept while the contacts and free rows stay the same, its values and
+        pivots from this matrix at every solve (never a lagged factor).
     rtol : float
         Target ||b - A x|| / ||b|| over all ranks.
     maxiter : int, optional
@@ -336,16 +340,6 @@ def pcg(op: RowLaplacian, b, x0=None, preconditioner: BlockPreconditioner | str 
     x = np.zeros(g.nlocal) if x0 is None else np.where(free, np.asarray(x0, dtype=float), 0.0)
     compiled = preconditioner is None or isinstance(preconditioner, str)
     name = "jacobi" if preconditioner is None else preconditioner
-    if compiled:
-        inverse_diagonal = np.divide(1.0, op.diagonal, out=np.zeros(g.nlocal), where=free & (op.diagonal > 0))
-
-        def apply(r):
-            return r * inverse_diagonal
-    else:
-        preconditioner.prepare(op)
-
-        def apply(r):
-            return preconditioner(r, op)
     if maxiter is None:
         maxiter = max(100, 10 * int(g.allmax(float(np.count_nonzero(free)))))
     if compiled and hasattr(g, "compiled_pcg"):   # the same iteration, in the plugin
@@ -359,6 +353,16 @@ def pcg(op: RowLaplacian, b, x0=None, preconditioner: BlockPreconditioner | str 
         return PCGResult(x, iterations, residual)
     if name != "jacobi" and compiled:
         raise ValueError(f"preconditioner {name} needs the plugin's compiled CG (a LocalGraph with compiled_pcg)")
+    if compiled:
+        inverse_diagonal = np.divide(1.0, op.diagonal, out=np.zeros(g.nlocal), where=free & (op.diagonal > 0))
+
+        def apply(r):
+            return r * inverse_diagonal
+    else:
+        preconditioner.prepare(op)
+
+        def apply(r):
+            return preconditioner(r, op)
     r = b - op(x)
     z = apply(r)
     rz, bb, rr = g.allsum([_dot(r, z), _dot(b, b), _dot(r, r)])

@@ -88,25 +88,29 @@ def test_contacts_refilled_when_the_arrays_are_too_small(bed):
     assert exchange._contact_capacity >= len(after[0])
 
 
-def test_cluster_memo_keeps_compact_copies_and_the_answer(bed):
-    """fixes.distributed.cluster_max's memo compares the whole contact list and the mask (int32
-    copies): a repeated call reuses the answer (one reduction, no search), a changed mask is
-    searched again; every answer equals the memo-free one per atom id."""
+def test_cluster_memo_and_graphs_share_the_contact_list(bed):
+    """Graphs of one topology share one (read-only) contact list; fixes.distributed.cluster_max's
+    memo keeps no copy of it (the topology's number, the mask and the values): a repeated call
+    reuses the answer (one reduction, no search), a changed mask is searched again; every answer
+    equals the memo-free one per atom id."""
     from fixes.distributed import cluster_max
 
     g = build_graph(bed).local
+    again = build_graph(bed).local
+    assert again.i is g.i and again.j is g.j and not g.i.flags.writeable
     values = np.zeros((g.nlocal, 1))
     values[0, 0] = 1.0
     connected = np.ones(g.ncontacts, dtype=bool)
     memo = {}
-    first = cluster_max(g, connected, values, memo)
-    np.testing.assert_array_equal(first, cluster_max(g, connected, values))
-    assert memo["key"][1].dtype == np.int32 and memo["key"][0].dtype == np.int32
-    reductions = g.exchange.reductions
-    np.testing.assert_array_equal(cluster_max(g, connected, values, memo), first)
-    assert g.exchange.reductions == reductions + 1   # the memo's one agreement, no search passes
-    lonely = int(np.max(g.i))   # an atom cut off from the bed: its own cluster, without the value
-    connected[(g.i == lonely) | (g.j == lonely)] = False
-    cut = cluster_max(g, connected, values, memo)
-    np.testing.assert_array_equal(cut, cluster_max(g, connected, values))
-    assert lonely != 0 and cut[lonely, 0] == 0.0 and np.count_nonzero(cut[:, 0]) == g.nlocal - 1
+    first = cluster_max(again, connected, values, memo)
+    np.testing.assert_array_equal(first, cluster_max(again, connected, values))
+    kept = sum(a.nbytes for a in memo["key"])
+    assert kept <= connected.nbytes + values.nbytes + 64   # no per-contact index copy
+    reductions = again.exchange.reductions
+    np.testing.assert_array_equal(cluster_max(again, connected, values, memo), first)
+    assert again.exchange.reductions == reductions + 1   # the memo's one agreement, no search passes
+    lonely = int(np.max(again.i))   # an atom cut off from the bed: its own cluster, without the value
+    connected[(again.i == lonely) | (again.j == lonely)] = False
+    cut = cluster_max(again, connected, values, memo)
+    np.testing.assert_array_equal(cut, cluster_max(again, connected, values))
+    assert lonely != 0 and cut[lonely, 0] == 0.0 and np.count_nonzero(cut[:, 0]) == again.nlocal - 1

@@ -24,7 +24,7 @@ using namespace FixConst;
 
 FixSinterComm::FixSinterComm(LAMMPS *lmp, int narg, char **arg) :
     Fix(lmp, narg, arg), vector_data(nullptr), reverse_max(0), forward_values(0), reverse_values(0),
-    exchanges(0)
+    exchanges(0), previous_nlocal(-1), slots_same(false)
 {
   if (narg != 3) error->all(FLERR, "fix SINTER/COMM: usage 'fix ID all SINTER/COMM'");
   comm_forward = 1;
@@ -102,8 +102,11 @@ long FixSinterComm::find_contacts(long capacity, int64_t *ci, int64_t *cj, doubl
       if (d2 >= reach * reach) continue;
       if (tag[j] == tag[i]) continue;    // an atom touching its own periodic image: no exchange
       if (count < capacity) {
-        int partner = has_map ? atom->map(tag[j]) : j;
-        if (partner < 0) partner = j;
+        int partner = j;    // an own atom is its map's image already
+        if (has_map && j >= nlocal) {
+          partner = atom->map(tag[j]);
+          if (partner < 0) partner = j;
+        }
         const double d = std::sqrt(d2);
         // the operations of fixes/geometry.py pair_contact_area on d (so the same bits)
         const double a2 = SinterGranular::zohdi_contact_radius_sq(d, radius[i], radius[j]);
@@ -115,6 +118,13 @@ long FixSinterComm::find_contacts(long capacity, int64_t *ci, int64_t *cj, doubl
       }
       count++;
     }
+  }
+  const int nall = atom->nlocal + atom->nghost;
+  slots_same = nlocal == previous_nlocal && previous_tag.size() == (size_t) nall
+               && std::equal(tag, tag + nall, previous_tag.begin());
+  if (!slots_same) {
+    previous_nlocal = nlocal;
+    previous_tag.assign(tag, tag + nall);
   }
   return count;
 }
@@ -201,6 +211,16 @@ extern "C" void sinter_contact_sum(long m, const int64_t *i, const int64_t *j, c
   }
 }
 
+/* 1 if the last sinter_contacts_fill kept the slots of the call before it (nlocal, every slot's
+   atom ID), else 0 (-1: no such fix): with the same pairs (the caller compares them with its
+   copy) the topology did not change. */
+extern "C" int sinter_contacts_slots_same(void *handle, const char *id)
+{
+  FixSinterComm *fix = comm_fix(handle, id);
+  if (!fix) return -1;
+  return fix->slots_same ? 1 : 0;
+}
+
 /* ---- the whole preconditioned CG of a distributed field solve, compiled ---------------------
    sinter_pcg: Jacobi, stats[0..2] only (the kernels' entry, sinter_kernels.h);
    sinter_pcg_preconditioned: any preconditioner, stats[0..9] (coupler/engine.py FieldComm.pcg).
@@ -214,7 +234,8 @@ extern "C" void sinter_contact_sum(long m, const int64_t *i, const int64_t *j, c
    own row (all ranks' contacts + extra); b, x (x0 in, solution out) per own atom. stats: 0
    iterations, 1 reductions, 2 doubles reduced, 3 pivots reset, then nanoseconds of this rank in
    4 preconditioner set-up, 5 its applications, 6 products without their exchanges, 7 ghost
-   exchanges, 8 reductions, 9 the whole call. Returns 0 (converged), 1 (maxiter reached: x is the last iterate),
+   exchanges, 8 reductions, 9 the whole call; 10 how often this kind's sparsity pattern has
+   been built so far (a solve on the last one's contacts and free rows reuses it). Returns 0 (converged), 1 (maxiter reached: x is the last iterate),
    2 (p.Ap <= 0: not SPD), -1 (no such fix), -2 (unknown preconditioner). */
 extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, const int64_t *ci,
                                          const int64_t *cj, const double *w, long nlocal, long nslots,
@@ -232,7 +253,12 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   };
   long setup_ns = 0, apply_ns = 0, product_ns = 0, exchange_ns = 0, reduce_ns = 0;
   auto t_setup = Clock::now();
-  SinterPrecond::LocalPreconditioner &precond = fix->preconditioner;
+  if (preconditioner < SinterPrecond::JACOBI || preconditioner > SinterPrecond::MDIC) return -2;
+  SinterPrecond::LocalPreconditioner &precond = fix->preconditioners[preconditioner];
+  // on one rank with no contact reaching a ghost slot, no ghost value is ever read and every
+  // ghost row of a product is zero: the forward and reverse exchanges would change nothing
+  bool ghosts_read = lmp->comm->nprocs > 1;
+  for (long k = 0; k < m && !ghosts_read; k++) ghosts_read = cj[k] >= nlocal || ci[k] >= nlocal;
   const long resets = precond.build(preconditioner, omega, m, ci, cj, w, nlocal, is_free, diagonal);
   if (resets < 0) return -2;
   setup_ns = since(t_setup);
@@ -255,9 +281,11 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     auto t0 = Clock::now();
     for (long s = 0; s < nlocal; s++) slots[s] = is_free[s] ? v[s] : 0.0;
     fix->vector_data = slots.data();
-    fix->exchanges++;
     auto t1 = Clock::now();
-    lmp->comm->forward_comm(fix);
+    if (ghosts_read) {
+      fix->exchanges++;
+      lmp->comm->forward_comm(fix);
+    }
     exchange_ns += since(t1);
     std::fill(product.begin(), product.end(), 0.0);
     for (long k = 0; k < m; k++) {
@@ -266,9 +294,11 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
       product[cj[k]] -= flow;
     }
     fix->vector_data = product.data();
-    fix->exchanges++;
     t1 = Clock::now();
-    lmp->comm->reverse_comm(fix);
+    if (ghosts_read) {
+      fix->exchanges++;
+      lmp->comm->reverse_comm(fix);
+    }
     exchange_ns += since(t1);
     fix->vector_data = nullptr;
     for (long s = 0; s < nlocal; s++) out[s] = is_free[s] ? product[s] + extra[s] * slots[s] : 0.0;
@@ -282,12 +312,14 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   for (long s = 0; s < nlocal; s++) if (!is_free[s]) x[s] = 0.0;
   auto report = [&](long iterations, double rr, double bb) {
     *residual = bb > 0.0 ? std::sqrt(rr / bb) : 0.0;
-    const long values[10] = {iterations, reductions, reduced, resets, setup_ns, apply_ns,
-                             product_ns - exchange_ns, exchange_ns, reduce_ns, since(t_setup)};
-    std::copy(values, values + 10, stats);
+    const long values[11] = {iterations, reductions, reduced, resets, setup_ns, apply_ns,
+                             product_ns - exchange_ns, exchange_ns, reduce_ns, since(t_setup),
+                             precond.pattern_builds()};
+    std::copy(values, values + 11, stats);
   };
   if (preconditioner == SinterPrecond::DIC || preconditioner == SinterPrecond::MDIC) {    // Eisenstat's form
     auto exchange = [&](double *v, bool back) {
+      if (!ghosts_read) return;
       fix->vector_data = v;
       fix->exchanges++;
       auto t1 = Clock::now();
@@ -301,9 +333,14 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
     comm.reverse = [&](double *v) { exchange(v, true); };
     comm.allsum = allsum;
     comm.product = apply;
+    comm.local = !ghosts_read;
     long iterations = 0;
     const int status = precond.eisenstat_cg(m, ci, cj, w, nslots, diagonal, b, x, rtol, maxiter, comm,
                                             &iterations, &apply_ns, &product_ns);
+    if (precond.final_residual_sq() >= 0.0) {    // converged: its check was on the answer's true residual
+      report(iterations, precond.final_residual_sq(), precond.final_rhs_sq());
+      return status;
+    }
     apply(x, ap.data());    // the true residual of the answer
     double sums[2] = {0.0, 0.0};
     for (long s = 0; s < nlocal; s++) {
@@ -380,7 +417,7 @@ extern "C" int sinter_pcg(void *handle, const char *id, long m, const int64_t *c
                           const double *extra, const double *diagonal, const double *b, double *x,
                           double rtol, long maxiter, long *stats, double *residual)
 {
-  long all[10];
+  long all[11];
   const int status = sinter_pcg_preconditioned(handle, id, m, ci, cj, w, nlocal, nslots, is_free, extra, diagonal,
                                                b, x, rtol, maxiter, SinterPrecond::JACOBI, 1.0, all, residual);
   std::copy(all, all + 3, stats);

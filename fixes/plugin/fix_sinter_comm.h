@@ -44,9 +44,17 @@ class FixSinterComm : public Fix {
   // i (owned), partner j (local or ghost), d, contact radius a and area pi a^2 (eq 7-12, the
   // pair style's zohdi_contact_radius_sq); no copy is kept here (the Python graph owns them)
   long find_contacts(long capacity, int64_t *i, int64_t *j, double *d, double *a, double *area);
+  // whether the last find_contacts() saw the slots of the call before (nlocal and every slot's
+  // atom ID the same): with the same pairs (the caller's comparison with its copy of the last
+  // pairs) the topology is unchanged and what depends on it alone can be reused
+  std::vector<tagint> previous_tag;
+  int previous_nlocal;
+  bool slots_same;
 
-  // the compiled CG's preconditioner (sinter_pcg), kept so its buffers serve the next solve
-  SinterPrecond::LocalPreconditioner preconditioner;
+  // the compiled CG's preconditioners (sinter_pcg), one per kind (Kind's numbering), kept so
+  // that their buffers and sparsity pattern serve the next solve of that kind (the heat's
+  // Jacobi solves do not evict the current's factor pattern)
+  SinterPrecond::LocalPreconditioner preconditioners[SinterPrecond::MDIC + 1];
   // the compiled CG's work vectors (slots, product over own + ghost slots; r, z, p, Ap over own
   // atoms), kept between solves and grown with the graph: fresh pages on every call cost ~10%
   std::vector<double> cg_slots, cg_product, cg_r, cg_z, cg_p, cg_ap;

@@ -30,6 +30,20 @@
      (a_ik + omega sum_{j > k, j != i} a_kj), so that W D'^-1 W^T has A's row sums at omega = 1;
      run in Eisenstat's form as DIC. A pivot below a tenth of the row's diagonal is reset to it.
 
+   Row order (DIC, MDIC): breadth-first levels over the block's contacts from its boundary rows
+   (rows whose diagonal exceeds their couplings inside the block: next to a held particle, a
+   ghost atom, an electrode or capacity term), LAMMPS's order within a level. A diagonal-only
+   factor carries the field along its order; started where the field is fixed it needs fewer
+   iterations than in LAMMPS's own order (bench current's beds: 25 instead of 30 at 1e4, 20
+   instead of 23 at 1e3). Any order gives an SPD M, so the rank-count agreement is unchanged.
+   IC0 and MIC0 keep LAMMPS's order.
+
+   Kept between solves, per preconditioner kind: the block's sparsity pattern (L, L^T, where each
+   contact's weight goes) and the row order, while the contacts (both ends, in order) and the
+   free rows are the same as at the last build; the values, pivots and scaled triangles are
+   computed from the current matrix at every solve, so the factor is always this matrix's
+   (nothing lagged: a kept pattern changes only the cost, never the iterates).
+
    Units: whatever the system's (S, W/K or m^2): the preconditioner is dimensionless in use. */
 #ifndef SINTER_PRECOND_H
 #define SINTER_PRECOND_H
@@ -49,13 +63,17 @@ struct Exchange {
   std::function<void(double *)> forward, reverse;
   std::function<void(double *, int)> allsum;
   std::function<void(const double *, double *)> product;
+  /* One rank, and no contact reaches a ghost slot: forward and reverse are no-ops and there
+     are no couplings to ghost slots (the CG may skip what only feeds them). */
+  bool local = false;
 };
 
 class LocalPreconditioner {
  public:
   /* Build from this rank's contacts (ci own, cj own or ghost slot, weights w), the free mask of
-     the nlocal own rows and their full diagonal. Returns the number of pivots that had to be
-     reset (see MIC0), or -1 for an unknown kind. */
+     the nlocal own rows and their full diagonal (the pattern and row order reused when ci, cj
+     and the mask equal the last build's). Returns the number of pivots that had to be reset
+     (see MIC0), or -1 for an unknown kind. */
   long build(int kind, double omega, long m, const int64_t *ci, const int64_t *cj, const double *w,
              long nlocal, const unsigned char *is_free, const double *diagonal);
   /* z = M^-1 r on the nlocal own rows (zero outside the free rows). */
@@ -68,10 +86,46 @@ class LocalPreconditioner {
   int eisenstat_cg(long m, const int64_t *ci, const int64_t *cj, const double *w, long nslots,
                    const double *diagonal, const double *b, double *x, double rtol, long maxiter,
                    const Exchange &exchange, long *iterations, long *solve_ns, long *rest_ns);
+  /* After eisenstat_cg: ||b - A x||^2 over all ranks of the x it returned when it checked it
+     (converged), else -1; and ||b||^2 over all ranks. */
+  double final_residual_sq() const { return final_rr_; }
+  double final_rhs_sq() const { return final_bb_; }
+  /* How often the sparsity pattern was rebuilt (a solve on the contacts and free rows of the
+     last one reuses it and refills only the values). */
+  long pattern_builds() const { return pattern_builds_; }
 
  private:
+  /* Whether the contacts and free rows are those the kept pattern was built from. */
+  bool same_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal, const unsigned char *is_free) const;
+  /* The preconditioner's row order (order_: row -> LAMMPS's slot, rank_ its inverse):
+     LAMMPS's, or (by_levels) breadth-first levels from the block's boundary rows. */
+  void order_rows(long m, const int64_t *ci, const int64_t *cj, const double *w, long nlocal,
+                  const unsigned char *is_free, const double *diagonal, bool by_levels);
+  /* apply() on vectors already in the preconditioner's row order. */
+  void apply_ordered(const double *r, double *z) const;
+  /* The positions of the block's strictly lower triangle and its transpose (values apart), in
+     the row order of order_rows. */
+  void build_pattern(long m, const int64_t *ci, const int64_t *cj, long nlocal, const unsigned char *is_free);
+
   int kind_ = JACOBI;
   long n_ = 0;
+  // the pattern's key (the contacts it was built from; free_ is part of it) and its maps
+  bool pattern_valid_ = false;
+  int pattern_kind_ = -1;                // the kind the pattern (and its row order) was built for
+  std::vector<int> order_, rank_;        // row -> LAMMPS's own slot, and back
+  bool identity_order_ = true;
+  std::vector<unsigned char> pfree_;     // free rows, in the preconditioner's order
+  std::vector<double> pdiag_;            // the full diagonal, in that order
+  std::vector<int> work_lo_, work_hi_, work_contact_;
+  mutable std::vector<double> apply_r_, apply_z_;
+  long pattern_builds_ = 0;
+  std::vector<int64_t> pattern_i_, pattern_j_;
+  std::vector<int> contact_lower_;       // per contact: its entry of L, or -1 (outside the block)
+  std::vector<long> upper_ptr_;          // L^T (CSR rows, columns ascending)
+  std::vector<int> upper_col_;
+  std::vector<int> lower_to_upper_;     // per entry of L: its position in L^T
+  std::vector<double> lower_scaled_, upper_scaled_;   // DIC/MDIC: W's rows / columns times 1 / d'
+  double final_rr_ = -1.0, final_bb_ = 0.0;
   std::vector<unsigned char> free_;
   std::vector<double> inverse_diagonal_;    // 1 / d of the factor (Jacobi: of A)
   std::vector<long> lower_ptr_;             // the strictly lower rows of L (CSR)
@@ -84,7 +138,7 @@ class LocalPreconditioner {
   std::vector<int> work_col_;
   std::vector<double> work_val_;
   // eisenstat_cg's work vectors, kept between solves (grown with the graph, never shrunk)
-  std::vector<double> cg_e_, cg_shift_, cg_u_, cg_yhat_, cg_r_, cg_p_, cg_q_, cg_ap_, cg_bhat_, cg_slots_,
+  std::vector<double> cg_e_, cg_shift_, cg_u_, cg_yhat_, cg_r_, cg_p_, cg_q_, cg_ap_, cg_bhat_, cg_t_, cg_x_, cg_slots_,
       cg_coupling_;
   std::vector<long> cg_cross_;
 };
