@@ -166,6 +166,7 @@ void LocalPreconditioner::build_pattern(long m, const int64_t *ci_in, const int6
     }
   pattern_valid_ = true;
   pattern_builds_++;
+  for (std::vector<int> *v : {&work_lo_, &work_hi_, &work_contact_}) std::vector<int>().swap(*v);
 }
 
 long LocalPreconditioner::build(int kind, double omega, long m, const int64_t *ci, const int64_t *cj,

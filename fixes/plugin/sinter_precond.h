@@ -116,10 +116,12 @@ class LocalPreconditioner {
   bool identity_order_ = true;
   std::vector<unsigned char> pfree_;     // free rows, in the preconditioner's order
   std::vector<double> pdiag_;            // the full diagonal, in that order
+  // build_pattern's per-contact work (its two rows, the contact of an entry): released after
+  // each build (a pattern is rebuilt only when the contacts change; 3.4 MiB at 300k contacts)
   std::vector<int> work_lo_, work_hi_, work_contact_;
   mutable std::vector<double> apply_r_, apply_z_;
   long pattern_builds_ = 0;
-  std::vector<int64_t> pattern_i_, pattern_j_;
+  std::vector<int> pattern_i_, pattern_j_;   // the contacts' slots (int: LAMMPS's own index type)
   std::vector<int> contact_lower_;       // per contact: its entry of L, or -1 (outside the block)
   std::vector<long> upper_ptr_;          // L^T (CSR rows, columns ascending)
   std::vector<int> upper_col_;
