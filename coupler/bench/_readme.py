@@ -44,6 +44,9 @@ ROWS = {
     "soften_bond": ("softening and bonds against conduction only", ""),
 }
 
+#: benchmark -> the docs page that profiles where its cost goes (linked from its section)
+PROFILES = {"memory": "profile_memory.md"}
+
 
 def _digits(value) -> str:
     return f"{value:.3g}" if isinstance(value, float) else str(value)
@@ -292,7 +295,10 @@ def detail_page(bench_dir: Path) -> str:
             continue
         flag = _flag(name, got)
         lines += [f"`sinter bench {name}`; goal: {goal or 'none stated'}; measured at {_measured_at(got)}"
-                  + (f"; **{flag}**" if flag else "") + ".", "", "| key | value |", "|---|---|"]
+                  + (f"; **{flag}**" if flag else "") + ".", ""]
+        if name in PROFILES:
+            lines += [f"Where it goes, before and after the last changes: [{PROFILES[name]}]({PROFILES[name]}).", ""]
+        lines += ["| key | value |", "|---|---|"]
         lines += [f"| {path} | {_digits(value)} |" for path, value in numbers(got)]
         lines += [""]
     return "\n".join(lines).rstrip("\n") + "\n"

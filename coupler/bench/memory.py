@@ -20,7 +20,9 @@ own resident size at the fork, the binary's peak), exact when it exceeds the pro
 
 Reported: the peak RSS of each (MiB), the ratios all / lmp (issue 16's goal <= 2.0, its moonshot
 and issue 11's goal 1.5) and all / sinter_none, the estimated per-particle cost
-(all - none) / N, and per stage the resident size and high-water mark of both sinter runs.
+(all - none) / N, and per stage the resident size and high-water mark of both sinter runs and the
+C allocator's bytes in use and the free chunks it keeps (``heap_kib``: which part of the resident
+size is data, which fragmentation). Where the memory goes: docs/profile_memory.md.
 Returns and writes ``out_dir/memory.json``.
 """
 from __future__ import annotations
@@ -34,7 +36,7 @@ import time
 
 from coupler.bench.coupling import bed_atoms, env, run_child, write_bed_script
 
-BENCH_VERSION = 2         # 2: each process measured on its own (VmHWM), stages
+BENCH_VERSION = 2         # 2: each process measured on its own (VmHWM), stages (with the heap figures since)
 N_FULL, N_QUICK = 50000, 5000
 STEPS = 10
 PLATEN_SPEED = 0.5        # m/s down: a compaction, so contacts and fields keep changing
@@ -65,6 +67,32 @@ def process_memory_kib() -> dict:
     return {"rss": fields["VmRSS"], "hwm": fields["VmHWM"]}
 
 
+def heap_kib() -> dict:
+    """The C allocator's view (glibc ``mallinfo2``, KiB): ``heap_in_use`` (bytes handed out,
+    heap and mmapped chunks: numpy, LAMMPS, the plugin alike) and ``heap_free`` (free chunks the
+    allocator keeps in its heap, resident once touched: fragmentation, part of VmRSS but used by
+    nobody). Empty where mallinfo2 is missing (not glibc, or glibc < 2.33).
+
+    Returns
+    -------
+    dict
+        ``heap_in_use`` and ``heap_free`` (KiB), or empty.
+    """
+    import ctypes
+
+    class MallInfo2(ctypes.Structure):
+        _fields_ = [(name, ctypes.c_size_t) for name in ("arena", "ordblks", "smblks", "hblks", "hblkhd",
+                                                         "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+    try:
+        mallinfo2 = ctypes.CDLL(None).mallinfo2
+    except (OSError, AttributeError):
+        return {}
+    mallinfo2.restype = MallInfo2
+    info = mallinfo2()
+    return {"heap_in_use": (info.uordblks + info.hblkhd) // 1024, "heap_free": info.fordblks // 1024}
+
+
 class StageProbe:
     """Records :func:`process_memory_kib` once per stage, the first time it is reached."""
 
@@ -79,10 +107,11 @@ class StageProbe:
         stage : str
         """
         if stage not in self.seen:
-            self.seen[stage] = process_memory_kib()
+            self.seen[stage] = {**process_memory_kib(), **heap_kib()}
 
     def table(self) -> dict:
-        """The stages reached, in the order they were, each ``{"rss": KiB, "hwm": KiB}``.
+        """The stages reached, in the order they were, each ``{"rss": KiB, "hwm": KiB}`` and
+        :func:`heap_kib`'s ``heap_in_use``, ``heap_free`` (KiB).
 
         Returns
         -------
