@@ -1016,6 +1016,9 @@ class FieldComm:
         self._slots_same = lib.sinter_contacts_slots_same
         self._slots_same.restype = ctypes.c_int
         self._slots_same.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
+        self._halo = lib.sinter_contacts_halo
+        self._halo.restype = ctypes.c_int
+        self._halo.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_long]
         self._contact_capacity = 0   # the arrays of the next find: the last count and a margin
         # the last topology's index arrays (read-only) and its number (see contacts())
         self._pairs, self.topology = None, None
@@ -1143,6 +1146,9 @@ class FieldComm:
             if n <= capacity:   # views of the first n: the pages of the margin are never touched
                 break
         i, j = i[:n], j[:n]
+        # the compiled CG's direct halo for these partners (collective: once per call on every
+        # rank, whichever rank needed a second pass above)
+        self._halo(self._handle, self._id, j.ctypes.data, n)
         kept = self._pairs
         if (kept is None or self._slots_same(self._handle, self._id) != 1 or len(kept[0]) != n
                 or not np.array_equal(kept[0], i) or not np.array_equal(kept[1], j)):
@@ -1337,6 +1343,9 @@ class FieldComm:
         head = [c_ptr, ctypes.c_char_p, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long, c_long, c_ptr, c_ptr, c_ptr, c_ptr]
         self._prepare.argtypes = head + [c_ptr] * 5 + [ctypes.c_double] + [c_ptr] * 7
         self._finish.argtypes = head + [c_ptr] * 6
+        self._heat_rate = lib.sinter_heat_rate
+        self._heat_rate.restype = ctypes.c_int
+        self._heat_rate.argtypes = head[:-1] + [c_ptr] * 4
 
     LAWS = ("zohdi", "radius")
 
@@ -1473,9 +1482,11 @@ class FieldComm:
             raise RuntimeError("fix SINTER/COMM is missing")
         return w, extra, diagonal, rhs, x0, slots, base
 
-    def trapezoid_finish(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, held, joule, x, slots):
+    def trapezoid_finish(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, held, joule, x, slots,
+                         with_rate: bool = True):
         """The second half: theta^{n+1} = theta* + x on free rows, its heat rate and wall power
-        (compiled, collective).
+        (compiled, collective; ``with_rate`` False: theta^{n+1} only, rate and wall power None,
+        no exchange).
 
         Parameters
         ----------
@@ -1495,11 +1506,36 @@ class FieldComm:
         """
         args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, held)
         joule, x = np.ascontiguousarray(joule, dtype=float), np.ascontiguousarray(x, dtype=float)
-        theta, rate, walls = np.empty(len(x)), np.empty(len(x)), np.empty(len(x))
+        theta = np.empty(len(x))
+        rate, walls = (np.empty(len(x)), np.empty(len(x))) if with_rate else (None, None)
         if self._finish(*args[:-1], joule.ctypes.data, x.ctypes.data, self._checked(slots).ctypes.data,
-                        theta.ctypes.data, rate.ctypes.data, walls.ctypes.data) != 0:
+                        theta.ctypes.data, *((rate.ctypes.data, walls.ctypes.data) if with_rate else (None, None))) != 0:
             raise RuntimeError("fix SINTER/COMM is missing")
         return theta, rate, walls
+
+    def heat_rate(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, joule, theta):
+        """(Q + H) per own atom at the own temperatures theta and its walls' part (compiled,
+        collective; the operations of :meth:`trapezoid_finish`'s rate).
+
+        Parameters
+        ----------
+        i, j, G, nslots, wall_p, wall_g, wall_t
+            As :meth:`trapezoid_prepare`.
+        joule, theta : ndarray, shape (nlocal,)
+            W, K.
+
+        Returns
+        -------
+        rate, wall_power : ndarray, shape (nlocal,)
+            W, W.
+        """
+        args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, np.zeros(0, dtype=bool))
+        joule, theta = np.ascontiguousarray(joule, dtype=float), np.ascontiguousarray(theta, dtype=float)
+        rate, walls = np.empty(len(theta)), np.empty(len(theta))
+        head = args[:6] + [len(theta)] + args[7:12]
+        if self._heat_rate(*head, joule.ctypes.data, theta.ctypes.data, rate.ctypes.data, walls.ctypes.data) != 0:
+            raise RuntimeError("fix SINTER/COMM is missing")
+        return rate, walls
 
 
 def _moved_rows(comm, sent_tags: np.ndarray, wanted_tags: np.ndarray, sent_arrays: list) -> tuple[list, np.ndarray]:

@@ -51,6 +51,29 @@ class FixSinterComm : public Fix {
   int previous_nlocal;
   bool slots_same;
 
+  // The compiled CG's ghost exchanges, direct: per peer rank the own atoms whose values it
+  // needs and the ghost slots filled from it, for the partners of the contacts of the last
+  // find_contacts() only (built after it, collectively: sinter_contacts_halo, with the pairs the
+  // caller holds). One message per peer and direction per
+  // exchange, all posted at once, instead of LAMMPS's 6 swaps in turn that copy every ghost
+  // (periodic images on the rank included); LAMMPS's forward/reverse comm when it does not
+  // cover a solve's contacts (halo_covers()).
+  void build_halo(const int64_t *contact_j, long m);
+  bool halo_covers(long m, const int64_t *cj, long nlocal, long nslots);    // collective (> 1 rank)
+  void exchange_forward(double *data, bool direct);   // owners' values to the ghost slots
+  void exchange_reverse(double *data, bool direct);   // ghost slots summed into their owners
+  struct Halo {
+    bool built = false;
+    int nlocal = -1, nghost = -1;
+    long long neighbour_builds = -1;       // neighbor->ncalls when built
+    std::vector<int> peers;                // ranks exchanged with (this rank too: its own images)
+    std::vector<int> send_start, recv_start;   // per peer, offsets into send_index / recv_slot
+    std::vector<int> send_index;           // own atoms whose values a peer needs, by peer
+    std::vector<int> recv_slot;            // ghost slots filled from a peer, by peer
+    std::vector<unsigned char> covered;    // per slot: an own atom, or a ghost slot of the halo
+    std::vector<double> send_buffer, recv_buffer;
+  } halo;
+
   // the compiled CG's preconditioners (sinter_pcg), one per kind (Kind's numbering), kept so
   // that their buffers and sparsity pattern serve the next solve of that kind (the heat's
   // Jacobi solves do not evict the current's factor pattern)

@@ -410,9 +410,31 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   // t is copied into the own part of `slots` (LAMMPS's order; its ghost part filled by the
   // exchange); `coupling` is kept zero between calls (own rows read and cleared, then the
   // ghost slots)
-  auto hat_product = [&](const double *v, double *out) {
-    backward(v, e.data(), t.data());
+  // the per-row constants of the product, scaled by 1 / d' once per solve (zero on held rows,
+  // whose CSR rows are empty too: there every quantity below comes out 0 without a branch)
+  cg_ed_.resize(n);
+  cg_sd_.resize(n);
+  double *ed = cg_ed_.data(), *sd = cg_sd_.data();
+  for (long i = 0; i < n; i++) {
+    ed[i] = e[i] * inv_d[i];
+    sd[i] = shift[i] * inv_d[i];
+  }
+  // with `next_r`, v is first made next_r + beta v in the same pass (CG's new search direction,
+  // p = r + beta p, folded into the backward solve that reads it)
+  auto hat_product = [&](double *v, double *out, const double *next_r = nullptr, double beta = 0.0) {
     auto t0 = Clock::now();
+    for (long i = n - 1; i >= 0; i--) {    // t = W^-T E v
+      double vi = v[i];
+      if (next_r) {
+        vi = next_r[i] + beta * vi;
+        v[i] = vi;
+      }
+      double s = ed[i] * vi;
+      for (long k = uptr[i + 1] - 1; k >= uptr[i]; k--) s -= uval[k] * t[ucol[k]];
+      t[i] = s;
+    }
+    *solve_ns += since(t0);
+    t0 = Clock::now();
     if (!local) {
       for (long i = 0; i < n; i++) slots[order[i]] = t[i];    // other ranks' cross contacts read them too
       exchange.forward(slots.data());
@@ -429,18 +451,11 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
     t0 = Clock::now();
     double dot = 0.0;
     for (long i = 0; i < n; i++) {    // the forward solve, its right-hand side formed row by row
-      if (!is_free[i]) {
-        q[i] = 0.0;
-        out[i] = 0.0;
-        if (!local) coupling[order[i]] = 0.0;
-        continue;
-      }
-      double s = e[i] * v[i] + shift[i] * t[i];
+      double s = ed[i] * v[i] + sd[i] * t[i];
       if (!local) {
-        s += coupling[order[i]];
+        s += coupling[order[i]] * inv_d[i];
         coupling[order[i]] = 0.0;
       }
-      s *= inv_d[i];
       for (long k = lptr[i]; k < lptr[i + 1]; k++) s -= lval[k] * q[lcol[k]];
       q[i] = s;
       out[i] = e[i] * (t[i] + q[i]);
@@ -460,8 +475,9 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
       const double rs = free_[s] ? b[s] - u[s] : 0.0;
       rr += rs * rs;
     }
-    exchange.allsum(&rr, 1);
-    return rr;
+    double sum[1] = {rr};
+    exchange.allsum(sum, 1);
+    return sum[0];
   };
 
   // yhat0 = E^-1 W^T x0 (W^T x0 = D' x0 + L^T x0); bhat = E W^-1 b
@@ -475,13 +491,17 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   forward(r.data(), u.data());
   for (long i = 0; i < n; i++) bhat[i] = e[i] * u[i];
   hat_product(yhat.data(), p.data());
-  double sums[3] = {0.0, 0.0, 0.0};
+  // every sum accumulates in a local (a variable whose address goes to the reduction lives in
+  // memory: a store and a reload per element, a quarter of an iteration's time) and is copied
+  // into the reduction's buffer after its loop
+  double r2 = 0.0, b2 = 0.0, bh2 = 0.0;
   for (long i = 0; i < n; i++) {
     r[i] = bhat[i] - p[i];
-    sums[0] += r[i] * r[i];
-    sums[1] += (is_free[i] ? b[order[i]] * b[order[i]] : 0.0);
-    sums[2] += bhat[i] * bhat[i];
+    r2 += r[i] * r[i];
+    b2 += (is_free[i] ? b[order[i]] * b[order[i]] : 0.0);
+    bh2 += bhat[i] * bhat[i];
   }
+  double sums[3] = {r2, b2, bh2};
   exchange.allsum(sums, 3);
   double rr = sums[0];
   const double bb = sums[1], bhat2 = sums[2];
@@ -499,6 +519,7 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
   const double goal = rtol * rtol * bb;
   std::copy(r.begin(), r.end(), p.begin());
   int status = 0;
+  double beta = 0.0;
   while (true) {
     if (rr <= target) {
       solution();
@@ -513,23 +534,25 @@ int LocalPreconditioner::eisenstat_cg(long m, const int64_t *ci, const int64_t *
       status = 1;
       break;
     }
-    double pq = hat_product(p.data(), ap.data());
-    exchange.allsum(&pq, 1);
-    if (!(pq > 0.0)) {
+    // the search direction: r at the first iteration, else r + beta p, formed in the product
+    double pq[1] = {*iterations == 0 ? hat_product(p.data(), ap.data())
+                                     : hat_product(p.data(), ap.data(), r.data(), beta)};
+    exchange.allsum(pq, 1);
+    if (!(pq[0] > 0.0)) {
       status = 2;
       break;
     }
-    const double alpha = rr / pq;
-    double next = 0.0;
+    const double alpha = rr / pq[0];
+    double r2_next = 0.0;
     for (long i = 0; i < n; i++) {
       yhat[i] += alpha * p[i];
       r[i] -= alpha * ap[i];
-      next += r[i] * r[i];
+      r2_next += r[i] * r[i];
     }
-    exchange.allsum(&next, 1);
-    const double beta = next / rr;
-    rr = next;
-    for (long i = 0; i < n; i++) p[i] = r[i] + beta * p[i];
+    double next[1] = {r2_next};
+    exchange.allsum(next, 1);
+    beta = next[0] / rr;
+    rr = next[0];
     (*iterations)++;
   }
   solution();
