@@ -114,3 +114,27 @@ def test_cluster_memo_and_graphs_share_the_contact_list(bed):
     cut = cluster_max(again, connected, values, memo)
     np.testing.assert_array_equal(cut, cluster_max(again, connected, values))
     assert lonely != 0 and cut[lonely, 0] == 0.0 and np.count_nonzero(cut[:, 0]) == again.nlocal - 1
+
+
+def test_contacts_refilled_on_one_rank_only_keep_the_collectives():
+    """tests/memory_ranks_check.py on 2 ranks: rank 0 alone walks the neighbour list twice; the
+    graphs agree by atom ids and the compiled current solve on them agrees bitwise per atom id
+    (a rank that skipped or repeated the halo's collectives would hang or fail here)."""
+    import json
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    here = pathlib.Path(__file__).parent
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=os.pathsep.join(
+        [str(here)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+    mpirun = pathlib.Path(sys.executable).with_name("mpirun")
+    done = subprocess.run([str(mpirun), "-np", "2", sys.executable, str(here / "memory_ranks_check.py")],
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads([x for x in done.stdout.splitlines() if x.startswith("RESULT ")][-1][len("RESULT "):])
+    assert result["same_pairs"]
+    plain = np.array(result["plain"])
+    assert plain.shape == (1000,) and np.count_nonzero(plain) > 100   # a current flows
+    np.testing.assert_array_equal(np.array(result["refilled"]), plain)
