@@ -138,3 +138,25 @@ def test_contacts_refilled_on_one_rank_only_keep_the_collectives():
     plain = np.array(result["plain"])
     assert plain.shape == (1000,) and np.count_nonzero(plain) > 100   # a current flows
     np.testing.assert_array_equal(np.array(result["refilled"]), plain)
+
+
+def test_a_plain_run_loads_no_library_it_does_not_use(tmp_path):
+    """`sinter run` of a script without sinter fixes (the memory bench's child, a 500-sphere bed
+    with effects none) imports neither OpenSSL's hashlib (3.5 MiB: only restarts and the
+    plugin's source hash take a hash) nor scipy, matplotlib or MDAnalysis."""
+    import json
+    import subprocess
+    import sys
+
+    from conftest import subprocess_env
+    from coupler.bench.coupling import write_bed_script
+
+    script = write_bed_script(tmp_path / "in.bed", 500, "none", 5)
+    code = "import sys\nfrom coupler.bench.memory import child_main\nchild_main(sys.argv[1], sys.argv[2])\n"
+    done = subprocess.run([sys.executable, "-c", code, str(script), str(tmp_path / "run")], env=subprocess_env(),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(next(line for line in done.stdout.splitlines() if line.startswith("RESULT "))[7:])
+    assert result["status"] == 0 and "lammps" in result["modules"] and "numpy" in result["modules"]
+    loaded = set(result["modules"]) & {"hashlib", "_hashlib", "scipy", "matplotlib", "MDAnalysis"}
+    assert not loaded, loaded
