@@ -766,12 +766,13 @@ class Engine:
         tags = self.tags()
         order = np.argsort(tags, kind="stable")
         self._checkpoints += 1
-        cp = Checkpoint(step=self.step, time=self.time, dt=self.dt, tags=tags[order].copy(), fresh=fresh,
+        # indexing by ``order`` copies already (a second .copy() was a transient of the whole state)
+        cp = Checkpoint(step=self.step, time=self.time, dt=self.dt, tags=tags[order], fresh=fresh,
                         serial=self._checkpoints)
         for name in DYNAMIC_ARRAYS:
-            cp.arrays[name] = self.atoms(name)[order].copy()
+            cp.arrays[name] = self.atoms(name)[order]
         for name in tuple(self._fields) + tuple(extra_fields):
-            cp.arrays["d_" + name] = self.field(name)[order].copy()
+            cp.arrays["d_" + name] = self.field(name)[order]
         self._contact_state("save")
         return cp
 
@@ -982,6 +983,9 @@ class Engine:
 
 
 _TOPOLOGIES = itertools.count()   # FieldComm.topology numbers, unique in the process
+#: FieldComm.contacts' arrays hold the last count plus 1/CONTACT_MARGIN of it (and 64): a graph
+#: whose contacts grew by more makes the plugin walk the neighbour list twice
+CONTACT_MARGIN = 16
 
 
 class FieldComm:
@@ -1006,13 +1010,16 @@ class FieldComm:
         self._reverse.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_int]
         self._counts = lib.sinter_comm_counts
         self._counts.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
-        self._find, self._copy = lib.sinter_contacts_find, lib.sinter_contacts_copy64
-        self._find.restype = self._copy.restype = ctypes.c_long
-        self._find.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
-        self._copy.argtypes = [ctypes.c_void_p, ctypes.c_char_p] + [ctypes.c_void_p] * 5
-        self._same = lib.sinter_contacts_same
-        self._same.restype = ctypes.c_int
-        self._same.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long]
+        self._fill = lib.sinter_contacts_fill
+        self._fill.restype = ctypes.c_long
+        self._fill.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_long] + [ctypes.c_void_p] * 5
+        self._slots_same = lib.sinter_contacts_slots_same
+        self._slots_same.restype = ctypes.c_int
+        self._slots_same.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
+        self._halo = lib.sinter_contacts_halo
+        self._halo.restype = ctypes.c_int
+        self._halo.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_long]
+        self._contact_capacity = 0   # the arrays of the next find: the last count and a margin
         # the last topology's index arrays (read-only) and its number (see contacts())
         self._pairs, self.topology = None, None
         self._pcg = lib.sinter_pcg_preconditioned
@@ -1125,20 +1132,29 @@ class FieldComm:
         (ndarray, ndarray, ndarray, ndarray, ndarray) or None
             None when the pair style has no neighbour list of its own (e.g. hybrid).
         """
-        n = self._find(self._handle, self._id)
-        if n < 0:
-            self._pairs = self.topology = None
-            return None
-        d, a, area = np.empty(n), np.empty(n), np.empty(n)
-        self._copy(self._handle, self._id, None, None, d.ctypes.data, a.ctypes.data, area.ctypes.data)
+        while True:   # the plugin writes into these arrays; too small: it counts, and again
+            capacity = self._contact_capacity
+            i, j = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
+            d, a, area = np.empty(capacity), np.empty(capacity), np.empty(capacity)
+            n = self._fill(self._handle, self._id, capacity, i.ctypes.data, j.ctypes.data, d.ctypes.data,
+                           a.ctypes.data, area.ctypes.data)
+            if n < 0:
+                self._pairs = self.topology = None
+                return None
+            # a margin for contacts that form before the next find: a larger count costs a second pass
+            self._contact_capacity = max(self._contact_capacity, n + n // CONTACT_MARGIN + 64)
+            if n <= capacity:   # views of the first n: the pages of the margin are never touched
+                break
+        i, j = i[:n], j[:n]
+        # the compiled CG's direct halo for these partners (collective: once per call on every
+        # rank, whichever rank needed a second pass above)
+        self._halo(self._handle, self._id, j.ctypes.data, n)
         kept = self._pairs
-        if kept is None or self._same(self._handle, self._id, kept[0].ctypes.data, kept[1].ctypes.data, len(kept[0])) != 1:
-            self._pairs = kept = None   # the old arrays go (unless a graph holds them) before the new come
-            i, j = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-            self._copy(self._handle, self._id, i.ctypes.data, j.ctypes.data, None, None, None)
+        if (kept is None or self._slots_same(self._handle, self._id) != 1 or len(kept[0]) != n
+                or not np.array_equal(kept[0], i) or not np.array_equal(kept[1], j)):
             i.flags.writeable = j.flags.writeable = False   # shared by the graphs of this topology
             self._pairs, self.topology = (i, j), next(_TOPOLOGIES)
-        return (*self._pairs, d, a, area)
+        return (*self._pairs, d[:n], a[:n], area[:n])
 
     def topology_of(self, i) -> int | None:
         """The topology number of a graph whose pairs' first ends are ``i``: a key for what

@@ -72,14 +72,13 @@ void FixSinterComm::unpack_reverse_comm(int n, int *list, double *buf)
    lists it on both, and the rank keeps it where tag_i < tag_j. With an atom map the partner is
    recorded as the map's image of its tag (the owned atom when this rank owns it), so the values
    of one remote atom sit in one ghost slot and a periodic image of an own atom is the atom.
-   Returns the pair count, or -1 when the pair style has no neighbour list of its own. */
-long FixSinterComm::find_contacts()
+   The first `capacity` pairs are written into i, j, d, a, area (the caller's arrays: no copy is
+   kept here, so a graph costs its 40 B per contact once); the count is returned even when it
+   exceeds `capacity` (the caller then calls again with larger arrays), or -1 when the pair
+   style has no neighbour list of its own. */
+long FixSinterComm::find_contacts(long capacity, int64_t *ci, int64_t *cj, double *cd, double *ca,
+                                  double *carea)
 {
-  contact_i.clear();
-  contact_j.clear();
-  contact_d.clear();
-  contact_a.clear();
-  contact_area.clear();
   Pair *pair = force->pair;
   if (!pair || !pair->list) return -1;
   NeighList *list = pair->list;
@@ -93,6 +92,7 @@ long FixSinterComm::find_contacts()
   // both exchanges remain exact (every image is filled, every image's sum is folded back)
   const bool has_map = atom->map_style != Atom::MAP_NONE;
   if (!radius) return -1;
+  long count = 0;
   for (int ii = 0; ii < list->inum; ii++) {
     const int i = list->ilist[ii];
     const int *neighbours = list->firstneigh[i];
@@ -104,19 +104,22 @@ long FixSinterComm::find_contacts()
       const double reach = radius[i] + radius[j];
       if (d2 >= reach * reach) continue;
       if (tag[j] == tag[i]) continue;    // an atom touching its own periodic image: no exchange
-      int partner = j;    // an own atom is its map's image already
-      if (has_map && j >= nlocal) {
-        partner = atom->map(tag[j]);
-        if (partner < 0) partner = j;
+      if (count < capacity) {
+        int partner = j;    // an own atom is its map's image already
+        if (has_map && j >= nlocal) {
+          partner = atom->map(tag[j]);
+          if (partner < 0) partner = j;
+        }
+        const double d = std::sqrt(d2);
+        // the operations of fixes/geometry.py pair_contact_area on d (so the same bits)
+        const double a2 = SinterGranular::zohdi_contact_radius_sq(d, radius[i], radius[j]);
+        ci[count] = i;
+        cj[count] = partner;
+        cd[count] = d;
+        ca[count] = std::sqrt(a2);
+        carea[count] = M_PI * a2;
       }
-      contact_i.push_back(i);
-      contact_j.push_back(partner);
-      const double d = std::sqrt(d2);
-      // the operations of fixes/geometry.py pair_contact_area on d (so the same bits)
-      const double a2 = SinterGranular::zohdi_contact_radius_sq(d, radius[i], radius[j]);
-      contact_d.push_back(d);
-      contact_a.push_back(std::sqrt(a2));
-      contact_area.push_back(M_PI * a2);
+      count++;
     }
   }
   const int nall = atom->nlocal + atom->nghost;
@@ -126,8 +129,7 @@ long FixSinterComm::find_contacts()
     previous_nlocal = nlocal;
     previous_tag.assign(tag, tag + nall);
   }
-  build_halo();
-  return (long) contact_i.size();
+  return count;
 }
 
 /* The direct halo of the contacts just found (collective): which rank owns each ghost slot
@@ -135,7 +137,7 @@ long FixSinterComm::find_contacts()
    rank then tells the owners, by MPI_Alltoall(v), the tags it needs, and the owners look them
    up in the atom map. Without an atom map a ghost slot's tag may have several images on the
    owner's side as well; the owner sends its own atom (map), which every image is a copy of. */
-void FixSinterComm::build_halo()
+void FixSinterComm::build_halo(const int64_t *contact_j, long m)
 {
   Halo &h = halo;
   h.built = false;
@@ -154,11 +156,13 @@ void FixSinterComm::build_halo()
   const int nprocs = comm->nprocs;
   std::vector<int> need_count(nprocs, 0), give_count(nprocs, 0);
   std::vector<int> slots;      // the partner ghost slots, each once, in slot order
-  for (int j : contact_j)
+  for (long k = 0; k < m; k++) {
+    const int j = (int) contact_j[k];
     if (j >= nlocal && !h.covered[j]) {
       h.covered[j] = 1;
       slots.push_back(j);
     }
+  }
   std::sort(slots.begin(), slots.end());
   bool ok = true;
   for (int j : slots) {
@@ -345,30 +349,26 @@ extern "C" int sinter_comm_counts(void *handle, const char *id, long long *count
   return 0;
 }
 
-/* Find the touching pairs (see find_contacts); returns their count, or -1 (no such fix, or a
-   pair style without its own neighbour list: the caller falls back to compute pair/local). */
-extern "C" long sinter_contacts_find(void *handle, const char *id)
+/* The touching pairs into the caller's arrays (see find_contacts): returns their count (only
+   the first `capacity` written), or -1 (no such fix, or a pair style without its own neighbour
+   list: the caller falls back to compute pair/local). */
+extern "C" long sinter_contacts_fill(void *handle, const char *id, long capacity, int64_t *i, int64_t *j,
+                                     double *d, double *a, double *area)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
-  return fix->find_contacts();
+  return fix->find_contacts(capacity, i, j, d, a, area);
 }
 
-/* Copy the pairs of the last sinter_contacts_find into i, j (int32), d, a and area (double). */
-extern "C" long sinter_contacts_copy(void *handle, const char *id, int *i, int *j, double *d, double *a,
-                                     double *area)
+/* The direct halo of the compiled CG's exchanges for the partners j[0..m) of the contacts the
+   caller holds from its last sinter_contacts_fill (see build_halo; collective: every rank calls
+   it once per fill that returned a count). Returns 0, or -1 (no such fix). */
+extern "C" int sinter_contacts_halo(void *handle, const char *id, const int64_t *j, long m)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
-  const size_t n = fix->contact_i.size();
-  if (n) {
-    std::memcpy(i, fix->contact_i.data(), n * sizeof(int));
-    std::memcpy(j, fix->contact_j.data(), n * sizeof(int));
-    std::memcpy(d, fix->contact_d.data(), n * sizeof(double));
-    std::memcpy(a, fix->contact_a.data(), n * sizeof(double));
-    std::memcpy(area, fix->contact_area.data(), n * sizeof(double));
-  }
-  return (long) n;
+  fix->build_halo(j, m);
+  return 0;
 }
 
 /* The matrix-free product of the distributed CG: y[s] = sum over contacts k touching slot s of
@@ -397,34 +397,14 @@ extern "C" void sinter_contact_sum(long m, const int64_t *i, const int64_t *j, c
   }
 }
 
-/* Copy the pairs of the last sinter_contacts_find as int64 slot indices into i, j (the index
-   type of every kernel; either may be null: not copied) and their d, a, area (double, any may
-   be null). Returns the count, or -1 (no such fix). */
-extern "C" long sinter_contacts_copy64(void *handle, const char *id, int64_t *i, int64_t *j, double *d, double *a,
-                                       double *area)
+/* 1 if the last sinter_contacts_fill kept the slots of the call before it (nlocal, every slot's
+   atom ID), else 0 (-1: no such fix): with the same pairs (the caller compares them with its
+   copy) the topology did not change. */
+extern "C" int sinter_contacts_slots_same(void *handle, const char *id)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
-  const size_t n = fix->contact_i.size();
-  if (i) std::copy(fix->contact_i.begin(), fix->contact_i.end(), i);
-  if (j) std::copy(fix->contact_j.begin(), fix->contact_j.end(), j);
-  if (n && d) std::memcpy(d, fix->contact_d.data(), n * sizeof(double));
-  if (n && a) std::memcpy(a, fix->contact_a.data(), n * sizeof(double));
-  if (n && area) std::memcpy(area, fix->contact_area.data(), n * sizeof(double));
-  return (long) n;
-}
-
-/* 1 if the last sinter_contacts_find kept the slots of the call before it (nlocal, every slot's
-   atom ID) and found exactly the n pairs i, j (the caller's copy of the previous call's pairs):
-   the topology did not change; else 0 (-1: no such fix). */
-extern "C" int sinter_contacts_same(void *handle, const char *id, const int64_t *i, const int64_t *j, long n)
-{
-  FixSinterComm *fix = comm_fix(handle, id);
-  if (!fix) return -1;
-  if (!fix->slots_same || (size_t) n != fix->contact_i.size()) return 0;
-  for (long k = 0; k < n; k++)
-    if (fix->contact_i[k] != i[k] || fix->contact_j[k] != j[k]) return 0;
-  return 1;
+  return fix->slots_same ? 1 : 0;
 }
 
 /* ---- the whole preconditioned CG of a distributed field solve, compiled ---------------------

@@ -40,25 +40,25 @@ class FixSinterComm : public Fix {
   long long reverse_values;     // values packed by reverse comms so far
   long long exchanges;          // forward + reverse comm calls so far
 
-  // touching pairs of the last find_contacts(): local i (owned), partner j (local or ghost), d,
-  // contact radius a and area pi a^2 (eq 7-12, the pair style's zohdi_contact_radius_sq)
-  std::vector<int> contact_i, contact_j;
-  std::vector<double> contact_d, contact_a, contact_area;
-  long find_contacts();
+  // the touching pairs, written straight into the caller's arrays of `capacity` entries: local
+  // i (owned), partner j (local or ghost), d, contact radius a and area pi a^2 (eq 7-12, the
+  // pair style's zohdi_contact_radius_sq); no copy is kept here (the Python graph owns them)
+  long find_contacts(long capacity, int64_t *i, int64_t *j, double *d, double *a, double *area);
   // whether the last find_contacts() saw the slots of the call before (nlocal and every slot's
-  // atom ID the same): with the same pairs (sinter_contacts_same, against the caller's copy of
-  // the last pairs) the topology is unchanged and what depends on it alone can be reused
+  // atom ID the same): with the same pairs (the caller's comparison with its copy of the last
+  // pairs) the topology is unchanged and what depends on it alone can be reused
   std::vector<tagint> previous_tag;
   int previous_nlocal;
   bool slots_same;
 
   // The compiled CG's ghost exchanges, direct: per peer rank the own atoms whose values it
   // needs and the ghost slots filled from it, for the partners of the contacts of the last
-  // find_contacts() only (built there, collectively). One message per peer and direction per
+  // find_contacts() only (built after it, collectively: sinter_contacts_halo, with the pairs the
+  // caller holds). One message per peer and direction per
   // exchange, all posted at once, instead of LAMMPS's 6 swaps in turn that copy every ghost
   // (periodic images on the rank included); LAMMPS's forward/reverse comm when it does not
   // cover a solve's contacts (halo_covers()).
-  void build_halo();
+  void build_halo(const int64_t *contact_j, long m);
   bool halo_covers(long m, const int64_t *cj, long nlocal, long nslots);    // collective (> 1 rank)
   void exchange_forward(double *data, bool direct);   // owners' values to the ghost slots
   void exchange_reverse(double *data, bool direct);   // ghost slots summed into their owners
