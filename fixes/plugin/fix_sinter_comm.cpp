@@ -229,8 +229,42 @@ bool FixSinterComm::halo_covers(long m, const int64_t *cj, long nlocal, long nsl
 // message tags of the direct halo (LAMMPS's own swaps use 0; no two exchanges overlap anyway)
 static constexpr int HALO_FORWARD_TAG = 7301, HALO_REVERSE_TAG = 7302;
 
-/* One message per peer and direction, all posted before any is waited for; a rank's own
-   periodic images (peer == me) are copied. Counted as LAMMPS's comm is (values packed). */
+/* One message per peer: the values of `data` at `pack_index` (a peer's rows from `out_start`)
+   go out through `out_buffer`, the peers' values arrive in `in_buffer` (rows from `in_start`);
+   every message is posted before any is waited for, and a rank's own periodic images
+   (peer == me) are copied. The forward exchange sends owners to ghost slots, the reverse one
+   the mirror image: the same routine with the two sides' tables swapped. */
+void FixSinterComm::halo_exchange(const double *data, const std::vector<int> &out_start,
+                                  const std::vector<int> &pack_index, std::vector<double> &out_buffer,
+                                  const std::vector<int> &in_start, std::vector<double> &in_buffer,
+                                  int tag, long long &packed)
+{
+  const std::vector<int> &peers = halo.peers;
+  const int npeers = (int) peers.size();
+  std::vector<MPI_Request> requests;
+  requests.reserve(2 * npeers);
+  for (int q = 0; q < npeers; q++) {
+    const int n = in_start[q + 1] - in_start[q];
+    if (n && peers[q] != comm->me) {
+      requests.emplace_back();
+      MPI_Irecv(in_buffer.data() + in_start[q], n, MPI_DOUBLE, peers[q], tag, world, &requests.back());
+    }
+  }
+  for (int q = 0; q < npeers; q++) {
+    const int first = out_start[q], n = out_start[q + 1] - first;
+    for (int k = first; k < first + n; k++) out_buffer[k] = data[pack_index[k]];
+    packed += n;
+    if (n && peers[q] != comm->me) {
+      requests.emplace_back();
+      MPI_Isend(out_buffer.data() + first, n, MPI_DOUBLE, peers[q], tag, world, &requests.back());
+    } else if (n) {
+      std::copy(out_buffer.begin() + first, out_buffer.begin() + first + n, in_buffer.begin() + in_start[q]);
+    }
+  }
+  MPI_Waitall((int) requests.size(), requests.data(), MPI_STATUSES_IGNORE);
+}
+
+/* Counted as LAMMPS's comm is (values packed). */
 void FixSinterComm::exchange_forward(double *data, bool direct)
 {
   exchanges++;
@@ -241,29 +275,8 @@ void FixSinterComm::exchange_forward(double *data, bool direct)
     return;
   }
   Halo &h = halo;
-  const int npeers = (int) h.peers.size();
-  std::vector<MPI_Request> requests;
-  requests.reserve(2 * npeers);
-  for (int q = 0; q < npeers; q++) {
-    const int n = h.recv_start[q + 1] - h.recv_start[q];
-    if (n && h.peers[q] != comm->me) {
-      requests.emplace_back();
-      MPI_Irecv(h.recv_buffer.data() + h.recv_start[q], n, MPI_DOUBLE, h.peers[q], HALO_FORWARD_TAG, world, &requests.back());
-    }
-  }
-  for (int q = 0; q < npeers; q++) {
-    const int first = h.send_start[q], n = h.send_start[q + 1] - first;
-    for (int k = first; k < first + n; k++) h.send_buffer[k] = data[h.send_index[k]];
-    forward_values += n;
-    if (n && h.peers[q] != comm->me) {
-      requests.emplace_back();
-      MPI_Isend(h.send_buffer.data() + first, n, MPI_DOUBLE, h.peers[q], HALO_FORWARD_TAG, world, &requests.back());
-    } else if (n) {
-      std::copy(h.send_buffer.begin() + first, h.send_buffer.begin() + first + n,
-                h.recv_buffer.begin() + h.recv_start[q]);
-    }
-  }
-  MPI_Waitall((int) requests.size(), requests.data(), MPI_STATUSES_IGNORE);
+  halo_exchange(data, h.send_start, h.send_index, h.send_buffer, h.recv_start, h.recv_buffer,
+                HALO_FORWARD_TAG, forward_values);
   for (size_t k = 0; k < h.recv_slot.size(); k++) data[h.recv_slot[k]] = h.recv_buffer[k];
 }
 
@@ -277,29 +290,8 @@ void FixSinterComm::exchange_reverse(double *data, bool direct)
     return;
   }
   Halo &h = halo;
-  const int npeers = (int) h.peers.size();
-  std::vector<MPI_Request> requests;
-  requests.reserve(2 * npeers);
-  for (int q = 0; q < npeers; q++) {
-    const int n = h.send_start[q + 1] - h.send_start[q];
-    if (n && h.peers[q] != comm->me) {
-      requests.emplace_back();
-      MPI_Irecv(h.send_buffer.data() + h.send_start[q], n, MPI_DOUBLE, h.peers[q], HALO_REVERSE_TAG, world, &requests.back());
-    }
-  }
-  for (int q = 0; q < npeers; q++) {
-    const int first = h.recv_start[q], n = h.recv_start[q + 1] - first;
-    for (int k = first; k < first + n; k++) h.recv_buffer[k] = data[h.recv_slot[k]];
-    reverse_values += n;
-    if (n && h.peers[q] != comm->me) {
-      requests.emplace_back();
-      MPI_Isend(h.recv_buffer.data() + first, n, MPI_DOUBLE, h.peers[q], HALO_REVERSE_TAG, world, &requests.back());
-    } else if (n) {
-      std::copy(h.recv_buffer.begin() + first, h.recv_buffer.begin() + first + n,
-                h.send_buffer.begin() + h.send_start[q]);
-    }
-  }
-  MPI_Waitall((int) requests.size(), requests.data(), MPI_STATUSES_IGNORE);
+  halo_exchange(data, h.recv_start, h.recv_slot, h.recv_buffer, h.send_start, h.send_buffer,
+                HALO_REVERSE_TAG, reverse_values);
   // in peer order, each peer's values in slot order: the same order on any run of this layout
   for (size_t k = 0; k < h.send_index.size(); k++) data[h.send_index[k]] += h.send_buffer[k];
 }

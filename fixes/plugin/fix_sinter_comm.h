@@ -62,6 +62,9 @@ class FixSinterComm : public Fix {
   bool halo_covers(long m, const int64_t *cj, long nlocal, long nslots);    // collective (> 1 rank)
   void exchange_forward(double *data, bool direct);   // owners' values to the ghost slots
   void exchange_reverse(double *data, bool direct);   // ghost slots summed into their owners
+  void halo_exchange(const double *data, const std::vector<int> &out_start, const std::vector<int> &pack_index,
+                     std::vector<double> &out_buffer, const std::vector<int> &in_start,
+                     std::vector<double> &in_buffer, int tag, long long &packed);
   struct Halo {
     bool built = false;
     int nlocal = -1, nghost = -1;
