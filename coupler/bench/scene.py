@@ -61,7 +61,10 @@ BENCH_VERSION = 3
 GOAL = 3.0
 MOONSHOT = 2.0
 HEADLINE = ("paper_over_mechanics_wall_ratio", "all_over_mechanics_wall_ratio")   # the README row (_readme.py)
-FULL = {"variables": {}, "repeats": 3}
+# five repeats, the variants' order alternating: this shared machine has bursts that slow one run
+# by up to 60% (measured: mechanics-only 6.7 s standalone, 11 s in one repeat); a median of five
+# survives two such runs
+FULL = {"variables": {}, "repeats": 5}
 QUICK = {"variables": {"N": 60, "box_half_width": 0.3, "pour_time": 0.3, "hold_time": 0.05, "release_time": 0.1},
          "repeats": 1}
 VARIANTS = {"mechanics_only": {"effects": "none"},
