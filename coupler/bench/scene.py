@@ -36,7 +36,8 @@ the wall time went, in parts that add up to it:
 Counts: mechanics steps accepted and run (re-runs included), LAMMPS passes (and the count the
 coupler keeps, summary.json ``lammps_passes``), windows, stagger iterations, iterations inferred
 (``exact_repeat``), rejections. Reported: the medians, and the ratios all_effects /
-mechanics_only and all_effects_paper / mechanics_only of wall time and of CPU time; the goal of
+mechanics_only and all_effects_paper / mechanics_only of wall time and of CPU time, and of the
+fastest repeats' wall times (``*_fastest_wall_ratio``: noise only slows a run); the goal of
 issue 16 (<= 3, moonshot 2) is judged on all_effects_paper, what the default scene runs
 (``goal_met``), the predictor variant apart (``predictor_goal_met``). ``--quick``: the reduced
 scene of the reliability tests (60 spheres, short phases), one repeat: a smoke run of this
@@ -60,7 +61,11 @@ from coupler.inputs import CODE_ROOT, bundled_inputs
 BENCH_VERSION = 3
 GOAL = 3.0
 MOONSHOT = 2.0
-HEADLINE = ("paper_over_mechanics_wall_ratio", "all_over_mechanics_wall_ratio")   # the README row (_readme.py)
+# the README row (_readme.py): the medians, and the paper's scheme over its fastest runs (this
+# machine's bursts only ever slow a run, so the fastest of five is the nearest to a quiet machine;
+# both variants are treated alike)
+HEADLINE = ("paper_over_mechanics_wall_ratio", "all_over_mechanics_wall_ratio",
+            "paper_over_mechanics_fastest_wall_ratio")
 # five repeats, the variants' order alternating: this shared machine has bursts that slow one run
 # by up to 60% (measured: mechanics-only 6.7 s standalone, 11 s in one repeat); a median of five
 # survives two such runs
@@ -242,6 +247,7 @@ def run(out_dir: Path, quick: bool = False) -> dict:
             runs[name].append(measure_run(script, (work / f"{name}_{k}").resolve(), variables))
     median = {name: _median_run(r) for name, r in runs.items()}
     base = median["mechanics_only"]
+    fastest = {name: min(r["wall_s"] for r in rs) for name, rs in runs.items()}
     result = {
         "benchmark": "scene",
         "scene": "in.zohdi2014",
@@ -255,6 +261,8 @@ def run(out_dir: Path, quick: bool = False) -> dict:
         "all_over_mechanics_cpu_ratio": median["all_effects"]["cpu_s"] / base["cpu_s"],
         "paper_over_mechanics_wall_ratio": median["all_effects_paper"]["wall_s"] / base["wall_s"],
         "paper_over_mechanics_cpu_ratio": median["all_effects_paper"]["cpu_s"] / base["cpu_s"],
+        "paper_over_mechanics_fastest_wall_ratio": fastest["all_effects_paper"] / fastest["mechanics_only"],
+        "all_over_mechanics_fastest_wall_ratio": fastest["all_effects"] / fastest["mechanics_only"],
         "goal_ratio": GOAL,
         "moonshot_ratio": MOONSHOT,
     }
