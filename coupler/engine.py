@@ -1339,9 +1339,6 @@ class FieldComm:
         self._conductance = lib.sinter_pair_conductance
         self._conductance.restype = ctypes.c_int
         self._conductance.argtypes = [ctypes.c_int, c_long] + [c_ptr] * 6
-        self._adjacency = lib.sinter_adjacency_apply
-        self._adjacency.restype = None
-        self._adjacency.argtypes = [c_long] + [c_ptr] * 4 + [c_long, c_ptr]
         self._adjacency_degree = lib.sinter_adjacency_degree
         self._adjacency_degree.restype = ctypes.c_int
         self._adjacency_degree.argtypes = [c_ptr, ctypes.c_char_p, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long] + [c_ptr] * 3
@@ -1381,29 +1378,6 @@ class FieldComm:
         self._conductance(self.LAWS.index(law), len(i), i.ctypes.data, j.ctypes.data,
                           *(v.ctypes.data for v in arrays), out.ctypes.data)
         return out
-
-    def adjacency_apply(self, i, j, w, x) -> np.ndarray:
-        """Per slot, the sum over its contacts of w x_(other end), compiled (no LAMMPS call).
-
-        Parameters
-        ----------
-        i, j : ndarray of int64
-            Contacts (slots).
-        w : ndarray of float64
-            Weights.
-        x : ndarray of float64
-            Per slot.
-
-        Returns
-        -------
-        ndarray
-            Per slot.
-        """
-        i, j = np.ascontiguousarray(i, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64)
-        w, x = np.ascontiguousarray(w, dtype=float), np.ascontiguousarray(x, dtype=float)
-        y = np.empty(len(x))
-        self._adjacency(len(i), i.ctypes.data, j.ctypes.data, w.ctypes.data, x.ctypes.data, len(x), y.ctypes.data)
-        return y
 
     def adjacency_degree(self, i, j, w, x_own, nslots: int) -> tuple[np.ndarray, np.ndarray]:
         """Per own atom, the sum over its contacts of w x_(other end) (x spread to the ghost

@@ -125,20 +125,6 @@ def test_trapezoidal_step_per_atom_id(bed, phi):
     assert abs(fast.residual) <= 1e-13 and abs(slow.residual) <= 1e-13
 
 
-def test_adjacency_apply_per_atom_id(bed):
-    """Eq 42's right-hand side: the pinned neighbours' values through the contacts, folded."""
-    from fixes.distributed import row_sum
-
-    _, g = bed
-    rng = np.random.default_rng(9)
-    _, area = g.pair_geometry()
-    x = g.spread(rng.uniform(-2e3, 2e3, g.nlocal))
-    compiled = g.fold(g.exchange.adjacency_apply(g.i, g.j, area, x)).copy()
-    reference = row_sum(g, area * x[g.j], area * x[g.i])
-    by_tag = np.argsort(g.tag[: g.nlocal])
-    np.testing.assert_allclose(compiled[by_tag], reference[by_tag], rtol=1e-15, atol=0.0)
-
-
 def test_adjacency_and_degree_in_one_pass_per_atom_id(bed):
     """Eq 42's right-hand side and the Laplacian's diagonal from one compiled pass (own values
     spread to ghost slots inside): the two numpy sums, per atom id, the same bits."""

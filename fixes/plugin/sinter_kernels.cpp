@@ -63,16 +63,6 @@ extern "C" int sinter_pair_conductance(int law, long m, const int64_t *ci, const
   return 0;
 }
 
-extern "C" void sinter_adjacency_apply(long m, const int64_t *ci, const int64_t *cj, const double *w,
-                                       const double *x, long n, double *y)
-{
-  std::fill(y, y + n, 0.0);
-  for (long k = 0; k < m; k++) {
-    y[ci[k]] += w[k] * x[cj[k]];
-    y[cj[k]] += w[k] * x[ci[k]];
-  }
-}
-
 extern "C" int sinter_adjacency_degree(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
                                        const double *w, long nlocal, long nslots, const double *x_own,
                                        double *adjacency, double *degree)
@@ -87,7 +77,7 @@ extern "C" int sinter_adjacency_degree(void *handle, const char *id, long m, con
   degree_slots.assign(nslots, 0.0);
   std::copy(x_own, x_own + nlocal, slots.begin());
   spread(lmp, fix, slots.data());
-  for (long k = 0; k < m; k++) {    // sinter_adjacency_apply and sinter_contact_sum, in one pass
+  for (long k = 0; k < m; k++) {    // the adjacency product and sinter_contact_sum, in one pass
     adjacency_slots[ci[k]] += w[k] * slots[cj[k]];
     adjacency_slots[cj[k]] += w[k] * slots[ci[k]];
     degree_slots[ci[k]] += w[k];

@@ -25,17 +25,10 @@ extern "C" {
 int sinter_pair_conductance(int law, long m, const int64_t *ci, const int64_t *cj, const double *k_slot,
                             const double *a, const double *d, double *G);
 
-/* y[s] = sum over the contacts k at slot s of w_k x_(the other end) for all n slots (y
-   overwritten): the off-diagonal (adjacency) part of the weighted Laplacian applied to x, e.g.
-   the pinned neighbours' currents through the contacts of eq 42's right-hand side. The caller
-   folds ghost rows into their owners. */
-void sinter_adjacency_apply(long m, const int64_t *ci, const int64_t *cj, const double *w, const double *x, long n,
-                            double *y);
-
 /* The two per-contact sums of eq 42's system in one pass, on own rows (collective: one forward
    exchange, two reverse): with x_own per own atom spread to the ghost slots, adjacency[s] = sum
-   over the contacts at s of w_k x_(the other end) (the right-hand side's pinned neighbours, as
-   sinter_adjacency_apply then a fold) and degree[s] = sum of w_k (the Laplacian's diagonal, as
+   over the contacts at s of w_k x_(the other end) (the off-diagonal part of the weighted
+   Laplacian applied to x: the right-hand side's pinned neighbours, folded) and degree[s] = sum of w_k (the Laplacian's diagonal, as
    sinter_contact_sum then a fold), both per own atom, summed in the same order as those. Returns
    0, or -1 (no such fix). */
 int sinter_adjacency_degree(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
