@@ -438,13 +438,35 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   // ghost row of a product is zero: the forward and reverse exchanges would change nothing
   bool ghosts_read = lmp->comm->nprocs > 1;
   for (long k = 0; k < m && !ghosts_read; k++) ghosts_read = cj[k] >= nlocal || ci[k] >= nlocal;
-  const long resets = precond.build(preconditioner, omega, m, ci, cj, w, nlocal, is_free, diagonal, pattern_key);
-  if (resets < 0) return -2;
   // the direct halo when it holds every ghost partner of these contacts (one reduction)
   const bool direct = fix->halo_covers(m, cj, nlocal, nslots);
-  setup_ns = since(t_setup);
   // every element is written before it is read (ghost slots by the forward exchange)
   for (std::vector<double> *v : {&fix->cg_slots, &fix->cg_product}) v->resize(nslots);
+  // DIC and MDIC factor their block with a share of its couplings to free ghost atoms taken off
+  // the diagonal (SinterPrecond::INTERFACE_SHARE). A pair across a rank boundary is listed on one
+  // of its two ranks: that rank learns whether the ghost end is free (a forward exchange of the
+  // free flags), counts the coupling at both ends, and the ghost end's count goes to its owner
+  // (a reverse exchange). Every rank makes both exchanges: the kind is the same on all.
+  const double *factor_diagonal = diagonal;
+  if ((preconditioner == SinterPrecond::DIC || preconditioner == SinterPrecond::MDIC) && ghosts_read) {
+    std::vector<double> &flags = fix->cg_slots, &cross = fix->cg_product, &shifted = fix->cg_factor_diagonal;
+    for (long s = 0; s < nlocal; s++) flags[s] = is_free[s] ? 1.0 : 0.0;
+    fix->exchange_forward(flags.data(), direct);
+    std::fill(cross.begin(), cross.end(), 0.0);
+    for (long k = 0; k < m; k++)
+      if (cj[k] >= nlocal && ci[k] < nlocal && is_free[ci[k]] && flags[cj[k]] > 0.5) {
+        cross[ci[k]] += w[k];
+        cross[cj[k]] += w[k];
+      }
+    fix->exchange_reverse(cross.data(), direct);
+    shifted.resize(nlocal);
+    for (long s = 0; s < nlocal; s++) shifted[s] = diagonal[s] - SinterPrecond::INTERFACE_SHARE * cross[s];
+    factor_diagonal = shifted.data();
+  }
+  const long resets = precond.build(preconditioner, omega, m, ci, cj, w, nlocal, is_free, factor_diagonal,
+                                    pattern_key);
+  if (resets < 0) return -2;
+  setup_ns = since(t_setup);
   for (std::vector<double> *v : {&fix->cg_r, &fix->cg_z, &fix->cg_p, &fix->cg_ap}) v->resize(nlocal);
   std::vector<double> &slots = fix->cg_slots, &product = fix->cg_product, &r = fix->cg_r, &z = fix->cg_z,
                       &p = fix->cg_p, &ap = fix->cg_ap;

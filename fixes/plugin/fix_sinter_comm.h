@@ -84,6 +84,7 @@ class FixSinterComm : public Fix {
   // the compiled CG's work vectors (slots, product over own + ghost slots; r, z, p, Ap over own
   // atoms), kept between solves and grown with the graph: fresh pages on every call cost ~10%
   std::vector<double> cg_slots, cg_product, cg_r, cg_z, cg_p, cg_ap;
+  std::vector<double> cg_factor_diagonal;    // DIC/MDIC: the diagonal their block is factored with
 };
 
 }    // namespace LAMMPS_NS

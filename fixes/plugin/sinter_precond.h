@@ -56,6 +56,19 @@ namespace SinterPrecond {
 
 enum Kind { JACOBI = 0, IC0 = 1, MIC0 = 2, DIC = 3, MDIC = 4 };
 
+/* DIC and MDIC on more than one rank: the share of a row's couplings to free ghost atoms (other
+   ranks' rows, which the block drops) taken off the diagonal the block is factored with (the
+   CG's operator keeps its full diagonal). 0 treats the rank boundary as a held boundary, 1 as
+   an insulated one (the row sums of the block equal the matrix's there, MDIC's rule carried to
+   the boundary); between them the factor sees part of the field's flow across it. Measured,
+   cold solves of eq 42 to 1e-10 (iterations at shares 0 / 0.5 / 0.7 / 0.8 / 1): the 2e4 bed of
+   coupler/bench/mpi_scaling.py on 2 ranks cut along y 55 / 43 / 41 / 41 / 56, cut along x
+   44 / 37 / 36 / 38 / -, 4 ranks (y and z) 62 / 47 / 46 / - / -, one rank 29; the jittered 1e4
+   packing of coupler/bench/current.py on 2 ranks 52 / - / 40 / - / -; the 1e3 test bed 27 / - /
+   25 / - / - (docs/profile_fields.md sec. 7). Any share below 1 keeps every pivot positive
+   (the block stays strictly diagonally dominant where it was), so M stays SPD. */
+constexpr double INTERFACE_SHARE = 0.7;
+
 /* The distributed pieces a CG needs, supplied by fix_sinter_comm.cpp's sinter_pcg: an
    nslots array's owner values to their ghost slots, ghost slots summed into owners, a sum over
    ranks of k doubles in place; and the full operator product y = A x on own rows. */
