@@ -6,7 +6,7 @@ Syntax (keywords in any order)::
         sigma S1 [S2 ...] absorption a [solver cg|direct|sweep] [sigma_law LAW ...]
     fix ID group sinter/electric model kirchhoff anode WALL cathode WALL current I|voltage V &
         sigma S1 [S2 ...] [absorption a] [solver cg|direct] [film RF]
-    (either model) [preconditioner jacobi|ic0|mic0|dic|mdic] [rtol R]
+    (either model) [preconditioner jacobi|ic0|mic0|dic|mdic] [rtol auto|R]
 
 WALL is the ID of a ``fix wall/gran``, ``wall/gran/region`` or ``wall/gran/soften`` of the
 script, given the ``contacts`` keyword (that is how the particles touching it are known).
@@ -30,10 +30,13 @@ modified one, or the diagonal-only incomplete factor, plain or modified; default
 (fixes.distributed.DEFAULT_PRECONDITIONER),
 the fastest at the benches' tolerance (coupler/bench/current.py). ``rtol`` (solver cg): the
 CG's target ||b - A x|| <= R ||b||, b the pinned particles' currents through their contacts (zohdi)
-or the anode's conductances (kirchhoff's unit problem); default 1e-12, near round-off, so that
-warm starts, not a loose tolerance, buy the speed and 1, 2 and 4 ranks agree to 1e-10. It is a
-solver setting only (docs/profile_fields.md, CG: iterations against R). Per-atom fields: d_current (J, or the current through a particle in
-A for kirchhoff), d_joule (W), d_potential (kirchhoff, V).
+or the anode's conductances (kirchhoff's unit problem); default ``auto``: RTOL_PER_TOL (1e-4)
+times the smallest TOL of sinter/stagger (5e-8 at the paper's 5e-4), never below 1e-12. The
+CG's error in J and in the Joule heat per atom measured at most 0.6 R (docs/profile_fields.md
+sec. 6-7), so the solver stays 1e4 times below what the stagger's acceptance test resolves; a
+number sets R itself (tests comparing rank counts to 1e-10 set 1e-12). It is a solver setting
+only. Per-atom fields: d_current (J, or the current through a particle in A for kirchhoff),
+d_joule (W), d_potential (kirchhoff, V).
 """
 from __future__ import annotations
 
@@ -50,6 +53,18 @@ from fixes.distributed import DEFAULT_PRECONDITIONER, PRECONDITIONERS
 from fixes.geometry import wall_contact_area
 from fixes.linalg import PatternCache, SolverSettings
 from fixes.local_solves import kirchhoff_current_local, zohdi_current_local
+
+
+# rtol auto (the default): the CG's target relative residual per unit of the stagger's TOL, and
+# its floor. Measured on the frozen bed (tests/scenes/in.frozen_bed, zohdi, 3 windows) against
+# the 1e-12 solution: the largest per-atom deviation of J is 0.13-0.3 R and of the Joule heat
+# 0.2-0.6 R at R = 1e-10, 1e-8, 1e-6 (temperatures 1e-4 R); 1e-4 TOL keeps the solver's error
+# 1e4 times below what the stagger's acceptance test resolves (5e-8 at the paper's TOL 5e-4: the
+# warm solves of bench coupling's 1e4 bed take ~12 iterations instead of 22.7 at 1e-12), and
+# the floor keeps the accuracy study's tight references (TOL 1e-8) at the former 1e-12.
+RTOL_PER_TOL = 1e-4
+RTOL_FLOOR = 1e-12
+PAPER_TOL = 5e-4   # coupler.coupling.settings.DEFAULT_TOL (fixes/ does not import the coupler's loop)
 
 
 @dataclass
@@ -76,8 +91,9 @@ class ElectricParams:
         Linear solver (sweep: the paper's eq 43).
     preconditioner : {"jacobi", "ic0", "mic0", "dic", "mdic"}
         The distributed CG's preconditioner (solver cg).
-    rtol : float
-        The CG's relative residual target ||b - A x|| / ||b|| (solver cg; dimensionless).
+    rtol : float, optional
+        The CG's relative residual target ||b - A x|| / ||b|| (solver cg; dimensionless); None
+        (``auto``): RTOL_PER_TOL times the stagger's smallest TOL, at least RTOL_FLOOR.
     sigma_law : tuple
         ("constant",) | ("sigmoid", theta_ref in K, K1, gamma1) | ("table", T in K, factor).
     circuit : bool
@@ -98,7 +114,7 @@ class ElectricParams:
     absorption: float | None = None
     solver: str = "cg"
     preconditioner: str = DEFAULT_PRECONDITIONER
-    rtol: float = 1e-12
+    rtol: float | None = None
     sigma_law: tuple = ("constant",)
     circuit: bool = True
     materials: list | None = None
@@ -197,7 +213,11 @@ class ElectricFix(SinterFix):
             elif word == "preconditioner":
                 p.preconditioner = kw.choice("preconditioner", PRECONDITIONERS)
             elif word == "rtol":
-                p.rtol = kw.float("rtol", 0.0, 0.1, low_open=True)
+                if kw.peek() == "auto":
+                    kw.next_word("rtol")
+                    p.rtol = None
+                else:
+                    p.rtol = kw.float("rtol", 0.0, 0.1, low_open=True)
             elif word == "absorption":
                 p.absorption = kw.float("absorption", 0.0, 1.0)
             elif word == "solver":
@@ -224,7 +244,8 @@ class ElectricFix(SinterFix):
     def init(self) -> None:
         if self.model == "kirchhoff":
             self.fields = ("current", "joule", "potential")
-        self.solver_settings = SolverSettings(method="direct" if self.solver == "direct" else "cg", rtol=self.rtol)
+        self.solver_settings = SolverSettings(method="direct" if self.solver == "direct" else "cg",
+                                              rtol=RTOL_FLOOR if self.rtol is None else self.rtol)
         self.patterns = PatternCache()   # the sparsity pattern of the last graph's system
         self.preconditioner = self.params.preconditioner   # compiled, built per solve (sinter_precond.h)
         self.clusters = {}               # the last cluster search, reused while no contact changes
@@ -354,6 +375,26 @@ class ElectricFix(SinterFix):
         else:
             self._solve_global(ctx, graph)
 
+    def solver_rtol(self, settings) -> float:
+        """The distributed CG's relative residual target: ``rtol`` when given, else (``auto``)
+        RTOL_PER_TOL times the smallest TOL of the stagger's settings, at least RTOL_FLOOR.
+
+        Parameters
+        ----------
+        settings : coupler.coupling.settings.StaggerSettings or None
+            The run's stagger settings (None: the paper's TOL).
+
+        Returns
+        -------
+        float
+            Dimensionless.
+        """
+        if self.rtol is not None:
+            return self.rtol
+        tol = getattr(settings, "tol", PAPER_TOL)
+        tol = min([tol, *getattr(settings, "tolerances", {}).values()])
+        return max(RTOL_FLOOR, RTOL_PER_TOL * tol)
+
     def _solve_local(self, ctx, g) -> None:
         """Distributed: rows of this rank's own atoms, ghosts by LAMMPS's communication."""
         eng = ctx.engine
@@ -369,7 +410,8 @@ class ElectricFix(SinterFix):
         own = g.own
         if self.model == "zohdi":
             res = zohdi_current_local(g, area, [(touching[w].index, J) for w, J in self.electrodes],
-                                      closed=self.circuit, x0=np.array(eng.field("current")), rtol=self.rtol,
+                                      closed=self.circuit, x0=np.array(eng.field("current")),
+                                      rtol=self.solver_rtol(ctx.settings),
                                       preconditioner=self.preconditioner, patterns=self.patterns,
                                       memo=self.clusters)
             if res.open_circuit:
@@ -386,7 +428,8 @@ class ElectricFix(SinterFix):
                 g, electric.holm_conductance(sigma[g.i], sigma[g.j], a),
                 anode.index, self._electrode(sigma[anode.index], a_anode, area_anode),
                 cathode.index, self._electrode(sigma[cathode.index], a_cathode, area_cathode),
-                total_current=self.total_current, voltage=self.voltage, x0=warm, rtol=self.rtol,
+                total_current=self.total_current, voltage=self.voltage, x0=warm,
+                rtol=self.solver_rtol(ctx.settings),
                 preconditioner=self.preconditioner, patterns=self.patterns, memo=self.clusters)
             self.applied = res.voltage
             self.resistance = res.resistance

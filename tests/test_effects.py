@@ -25,8 +25,10 @@ from conftest import run_sinter
 REPO = pathlib.Path(__file__).resolve().parents[1]
 INPUTS = REPO / "lammps_inputs"
 
+# current_rtol 1e-12 (not the default auto, 1e-4 TOL = 5e-8): the scenes' currents are checked
+# against closed forms and Kirchhoff's law to 1e-9, so the CG's error must be far below that
 REDUCED = ["-var", "N", "150", "-var", "box_half_width", "0.4", "-var", "pour_time", "1.0",
-           "-var", "platen_speed", "3.0", "-var", "hold_time", "0.5"]
+           "-var", "platen_speed", "3.0", "-var", "hold_time", "0.5", "-var", "current_rtol", "1e-12"]
 N_REDUCED = 150
 
 SCENE_EFFECTS = {

@@ -283,3 +283,21 @@ def test_conductivity_laws():
                                rtol=EXACT_RTOL)
     with pytest.raises(ValueError):
         electric.TabulatedConductivity(theta=(300.0, 200.0), sigma=(0.1, 0.2))
+
+
+def test_rtol_auto_follows_the_staggers_smallest_tol():
+    """``rtol auto`` (the default): the CG's target is RTOL_PER_TOL times the smallest TOL of
+    sinter/stagger (tol and every tol_NAME), never below RTOL_FLOOR; a number is taken as given."""
+    from coupler.coupling.settings import DEFAULT_TOL, StaggerSettings
+    from coupler.script import Where
+    from fixes.fix_electric import PAPER_TOL, RTOL_FLOOR, RTOL_PER_TOL, ElectricFix
+
+    assert PAPER_TOL == DEFAULT_TOL   # fixes/ keeps its own copy of the paper's TOL
+    words = "model zohdi electrode bottom 1e5 electrode top 0 sigma 0.1 absorption 0.5".split()
+    for extra in ([], ["rtol", "auto"]):
+        fx = ElectricFix("cur", "all", words + extra, Where("in.x", 1))
+        assert fx.solver_rtol(StaggerSettings()) == RTOL_PER_TOL * DEFAULT_TOL == pytest.approx(5e-8, rel=1e-12)
+        assert fx.solver_rtol(StaggerSettings(tol=1e-3, tolerances={"theta": 2e-6})) == RTOL_PER_TOL * 2e-6
+        assert fx.solver_rtol(StaggerSettings(tol=1e-8)) == RTOL_FLOOR   # the accuracy study's tight runs
+    fx = ElectricFix("cur", "all", words + ["rtol", "1e-6"], Where("in.x", 1))
+    assert fx.solver_rtol(StaggerSettings(tol=1e-8)) == 1e-6

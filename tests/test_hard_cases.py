@@ -632,7 +632,8 @@ def test_12_two_ranks_match_one(tmp_path):
     Asserts: both runs pass the invariants (finite, no lost atoms, Z <= 1, theta >= theta0,
     energy balance); the same accepted windows (times, dts, iterations); every accepted-state
     frame equal to round-off in positions, temperatures and currents."""
-    args = ("placement", "lattice", "effects", "joule", "electrode_current", PAPER_J * 100,
+    # current_rtol 1e-12 (not auto, 5e-8): the rank counts are compared per atom to 1e-9
+    args = ("current_rtol", 1e-12, "placement", "lattice", "effects", "joule", "electrode_current", PAPER_J * 100,
             "hold_time", 0.05, "release_time", 0.05)
     one = run_case(tmp_path / "c12_1", *args)
     two = run_case(tmp_path / "c12_2", *args, "processors", "1 2 1", ranks=2)
@@ -662,7 +663,8 @@ def test_12b_polydisperse_two_ranks_match_one_per_atom(tmp_path):
     are numbered by position (reset_atoms id sort yes), so the same id is the same particle on any
     rank count: every atom's position, temperature, current and stiffness factor agree at the end
     to MPI_RTOL (measured: 8e-16 m, 1e-12 K, 1.4e-12 A/m^2 on 3e3)."""
-    args = ("effects", "soften_current", "small_theta", HOT_WALL, "run_time", 0.6)
+    # current_rtol 1e-12 (not auto, 5e-8): the rank counts are compared per atom to 1e-9
+    args = ("current_rtol", 1e-12, "effects", "soften_current", "small_theta", HOT_WALL, "run_time", 0.6)
     one = run_case(tmp_path / "c12b_1", *args, scene=HARD / "polydisperse.in")
     two = run_case(tmp_path / "c12b_2", *args, "processors", "1 2 1", scene=HARD / "polydisperse.in", ranks=2)
     assert two.summary["ranks"] == 2

@@ -236,7 +236,8 @@ def test_predictor_gives_the_same_answer_on_two_ranks(tmp_path):
     scene = REPO / "lammps_inputs" / "in.zohdi2014"
     args = ["-var", "N", "62", "-var", "box_half_width", "0.25", "-var", "pour_time", "0.8", "-var", "hold_time",
             "0.1", "-var", "release_time", "0.05", "-var", "stagger_predictor", "cubic",
-            "-var", "stagger_early_reject", "yes"]
+            "-var", "stagger_early_reject", "yes",
+            "-var", "current_rtol", "1e-12"]   # the CG far below the per-atom 1e-9 (not auto's 5e-8)
     mpirun = Path(sys.executable).with_name("mpirun")
     env = dict(os.environ, OMP_NUM_THREADS="1")
     for ranks in (1, 2):

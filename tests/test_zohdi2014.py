@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fixes.fix_electric import RTOL_PER_TOL
+
 SCENE = Path(__file__).resolve().parents[1] / "lammps_inputs" / "in.zohdi2014"
 
 
@@ -66,8 +68,10 @@ def test_temperature_follows_the_papers_three_phases(electric_run):
     after = mean[no_current][1:]
     assert len(after) > 10
     assert np.all(np.diff(after) <= 1e-9 * after[:-1])   # phase 3: no heating
-    # the current is eq 42 between equal electrodes: J* on the whole closed circuit, else 0
-    assert np.nanmax(data["current_mean"]) <= 1.0e5 * (1 + 1e-12)
+    # the current is eq 42 between equal electrodes: J* on the whole closed circuit, else 0, to
+    # the CG's tolerance (rtol auto: RTOL_PER_TOL times the scene's TOL 5e-4; J's error measured
+    # below 0.3 rtol, fixes/fix_electric.py)
+    assert np.nanmax(data["current_mean"]) <= 1.0e5 * (1 + RTOL_PER_TOL * 5e-4)
 
 
 def test_volume_fraction_orders_the_phases(electric_run):
@@ -100,7 +104,9 @@ def test_full_scene_gives_the_same_answer_on_two_ranks(tmp_path):
     boundary, current, heat) under mpirun -np 2 follows the 1-rank run: same windows, iterations,
     rejections and bonds, fields and volume fraction to round-off (DECOMPOSITION_RTOL)."""
     decomposition_rtol = 1e-9   # decomposition only reorders sums
-    short = dict(N=62, box_half_width=0.25, pour_time=0.8, hold_time=0.1, release_time=0.05)
+    # the current's CG to 1e-12, not the default auto (1e-4 TOL = 5e-8): the rank counts are compared
+    # per atom to 1e-9, so the solver's error must be far below that
+    short = dict(N=62, box_half_width=0.25, pour_time=0.8, hold_time=0.1, release_time=0.05, current_rtol=1e-12)
     one = run(tmp_path / "one", **short)
     args = []
     for name, value in short.items():
@@ -160,7 +166,8 @@ def test_hold_resumed_from_one_checkpoint_is_the_same_on_1_2_and_4_ranks(tmp_pat
     the test above; a resume on the same rank count is bitwise the straight run
     (tests/test_reliability.py, tests/test_mpi_restart.py)."""
     decomposition_rtol = 1e-9   # decomposition only reorders sums
-    short = dict(N=62, box_half_width=0.25, pour_time=0.8, hold_time=0.02, release_time=0.001)
+    # current_rtol: as in the test above (per-atom comparison to 1e-9 needs the CG at 1e-12)
+    short = dict(N=62, box_half_width=0.25, pour_time=0.8, hold_time=0.02, release_time=0.001, current_rtol=1e-12)
     checkpoint = ["--checkpoint", "1.83"]   # s: once, inside the compaction (it ends at 1.8414 s)
     one = sinter(tmp_path / "one", 1, short, *checkpoint)
     s1 = json.loads((one / "summary.json").read_text())
