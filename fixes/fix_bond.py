@@ -200,12 +200,20 @@ class BondFix(SinterFix):
             The number of bonds formed.
         """
         g = getattr(graph, "local", graph)   # this rank's pairs
-        radius_sum = g.radius[g.i] + g.radius[g.j]
-        overlap = (radius_sum - g.distance) / radius_sum          # |eps_ij| of a touching pair
-        ti, tj = g.tag[g.i], g.tag[g.j]
-        candidate = (overlap > self.eps_star) & in_group(self.members, ti) & in_group(self.members, tj)
-        sel = np.flatnonzero(candidate)
-        keys = self._keys(ti[sel], tj[sel])
+        # two per-contact arrays, filled in place (an accepted window's graph has ~3e5 contacts
+        # at 5e4 spheres: each whole-graph temporary is 2.4 MiB); tags and group membership
+        # only for the pairs past eps*
+        radius_sum = np.take(g.radius, g.i)
+        overlap = np.take(g.radius, g.j)
+        np.add(radius_sum, overlap, out=radius_sum)
+        np.subtract(radius_sum, g.distance, out=overlap)
+        np.divide(overlap, radius_sum, out=overlap)               # |eps_ij| of a touching pair
+        sel = np.flatnonzero(overlap > self.eps_star)
+        del overlap
+        ti, tj = g.tag[g.i[sel]], g.tag[g.j[sel]]
+        member = in_group(self.members, ti) & in_group(self.members, tj)
+        sel, ti, tj = sel[member], ti[member], tj[member]
+        keys = self._keys(ti, tj)
         bonded = self._bonded_keys()   # sorted: a binary search per candidate (np.isin sorts both, every window)
         at = np.minimum(np.searchsorted(bonded, keys), len(bonded) - 1)
         new = bonded[at] != keys if len(bonded) else np.ones(len(keys), dtype=bool)
