@@ -162,8 +162,9 @@ class WindowLoop:
             host.add_time("checkpoint", time.perf_counter() - t0)
             # this rank's rows: the atoms it owns at the checkpoint; u^L is the checkpoint's
             rows = WindowRows(host.comm, cp.tags)
-            measures = [FieldMeasure("r", None, s.tolerance("r"), cp.arrays["x"].copy())]
-            measures += [FieldMeasure(c.name, c.field, s.tolerance(c.name), cp.arrays["d_" + c.field].copy())
+            # u^L is the checkpoint's own arrays (nothing writes into a checkpoint or a measure's start)
+            measures = [FieldMeasure("r", None, s.tolerance("r"), cp.arrays["x"])]
+            measures += [FieldMeasure(c.name, c.field, s.tolerance(c.name), cp.arrays["d_" + c.field])
                          for c in fields]
             outcome, lam = None, 1.0
             errors = {m.name: 0.0 for m in measures}
