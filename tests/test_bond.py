@@ -470,3 +470,47 @@ def test_plugin_bond_forces_follow_atoms_renumbered_during_a_run():
         got = np.array(eng.atoms("f"))[np.argsort(tags)]
     assert np.abs(expected).min() > 0.0
     np.testing.assert_array_equal(got, expected)
+
+
+def test_new_bonds_of_a_group_match_the_direct_formula_per_pair():
+    """form_bonds (in place, tags only past eps*) against the whole-graph expression: the
+    same pairs, neck areas (eq 7-12) and R_i + R_j bitwise, for a group holding half the
+    tags and with bonds already in the list (skipped)."""
+    from mpi4py import MPI
+
+    from coupler.errors import Where
+    from coupler.graph import LocalGraph
+    from fixes.fix_bond import BondFix
+    from fixes.geometry import pair_contact_area
+
+    rng = np.random.default_rng(16)
+    n, m = 400, 3000
+    radius = rng.uniform(0.05, 0.1, n)
+    tag = rng.permutation(np.arange(1, n + 1)).astype(np.int64)
+    i, j = rng.integers(0, n, m), rng.integers(0, n, m)
+    i, j = i[i != j], j[i != j]
+    distance = (radius[i] + radius[j]) * rng.uniform(0.9, 1.0, len(i))   # |eps| up to 0.1
+    g = LocalGraph(nlocal=n, tag=tag, x=np.zeros((n, 3)), radius=radius, mass=np.ones(n),
+                   type=np.ones(n, dtype=np.int64), i=i, j=j, distance=distance, walls={},
+                   comm=MPI.COMM_SELF, exchange=None)
+    fx = BondFix("glue", "all", f"eps_star {EPS_STAR} K_b {K_BOND}".split(), Where("test", 1))
+    fx.members = np.zeros(n + 1, dtype=bool)
+    fx.members[rng.choice(np.arange(1, n + 1), n // 2, replace=False)] = True
+    fx.tag_i, fx.tag_j = np.array([tag[i[0]]]), np.array([tag[j[0]]])   # one bond in the list already
+    fx.tag_i, fx.tag_j = np.minimum(fx.tag_i, fx.tag_j), np.maximum(fx.tag_i, fx.tag_j)
+    fx.area, fx.radius_sum = np.array([1.0]), np.array([1.0])
+
+    radius_sum = radius[i] + radius[j]
+    overlap = (radius_sum - distance) / radius_sum
+    ti, tj = tag[i], tag[j]
+    want = (overlap > EPS_STAR) & fx.members[ti] & fx.members[tj]
+    _, neck = pair_contact_area(radius[i], radius[j], distance)
+    expected = {}
+    for k in np.flatnonzero(want):
+        key = (min(ti[k], tj[k]), max(ti[k], tj[k]))
+        if key != (fx.tag_i[0], fx.tag_j[0]):
+            expected.setdefault(key, (neck[k], radius_sum[k]))   # the first of duplicate pairs
+    formed = fx.form_bonds(g)
+    assert formed == len(expected) > 50
+    got = {(a, b): (area, rs) for a, b, area, rs in zip(fx.tag_i[1:], fx.tag_j[1:], fx.area[1:], fx.radius_sum[1:])}
+    assert got == expected
