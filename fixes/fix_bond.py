@@ -54,6 +54,9 @@ from coupler import api
 from fixes.base import SinterFix
 from fixes.fix_soften import group_members_by_tag, in_group
 from fixes.geometry import pair_contact_area
+
+#: contacts per block of form_bonds' strain test (0.5 MiB per float temporary)
+_PAIR_BLOCK = 1 << 16
 from fixes.plugin import BondForces
 
 
@@ -200,16 +203,19 @@ class BondFix(SinterFix):
             The number of bonds formed.
         """
         g = getattr(graph, "local", graph)   # this rank's pairs
-        # two per-contact arrays, filled in place (an accepted window's graph has ~3e5 contacts
-        # at 5e4 spheres: each whole-graph temporary is 2.4 MiB); tags and group membership
-        # only for the pairs past eps*
-        radius_sum = np.take(g.radius, g.i)
-        overlap = np.take(g.radius, g.j)
-        np.add(radius_sum, overlap, out=radius_sum)
-        np.subtract(radius_sum, g.distance, out=overlap)
-        np.divide(overlap, radius_sum, out=overlap)               # |eps_ij| of a touching pair
-        sel = np.flatnonzero(overlap > self.eps_star)
-        del overlap
+        # |eps_ij| in blocks of contacts (an accepted window's graph has ~3e5 contacts at 5e4
+        # spheres: a whole-graph temporary is 2.4 MiB, a block's 0.5), tags and group
+        # membership only for the pairs past eps*
+        sel = []
+        for start in range(0, len(g.i), _PAIR_BLOCK):
+            block = slice(start, start + _PAIR_BLOCK)
+            radius_sum = np.take(g.radius, g.i[block])
+            overlap = np.take(g.radius, g.j[block])
+            np.add(radius_sum, overlap, out=radius_sum)
+            np.subtract(radius_sum, g.distance[block], out=overlap)
+            np.divide(overlap, radius_sum, out=overlap)
+            sel.append(start + np.flatnonzero(overlap > self.eps_star))
+        sel = np.concatenate(sel) if sel else np.zeros(0, dtype=np.int64)
         ti, tj = g.tag[g.i[sel]], g.tag[g.j[sel]]
         member = in_group(self.members, ti) & in_group(self.members, tj)
         sel, ti, tj = sel[member], ti[member], tj[member]
@@ -218,8 +224,9 @@ class BondFix(SinterFix):
         at = np.minimum(np.searchsorted(bonded, keys), len(bonded) - 1)
         new = bonded[at] != keys if len(bonded) else np.ones(len(keys), dtype=bool)
         sel, keys = sel[new], keys[new]
-        _, neck = pair_contact_area(g.radius[g.i[sel]], g.radius[g.j[sel]], g.distance[sel])
-        found = (keys, neck, radius_sum[sel])
+        r_i, r_j = g.radius[g.i[sel]], g.radius[g.j[sel]]
+        _, neck = pair_contact_area(r_i, r_j, g.distance[sel])
+        found = (keys, neck, r_i + r_j)
         if g.comm.Get_size() > 1:   # the new bonds of every rank (a few per window, not the graph)
             parts = g.comm.allgather(found)
             found = tuple(np.concatenate([p[k] for p in parts]) for k in range(3))

@@ -472,10 +472,12 @@ def test_plugin_bond_forces_follow_atoms_renumbered_during_a_run():
     np.testing.assert_array_equal(got, expected)
 
 
-def test_new_bonds_of_a_group_match_the_direct_formula_per_pair():
-    """form_bonds (in place, tags only past eps*) against the whole-graph expression: the
-    same pairs, neck areas (eq 7-12) and R_i + R_j bitwise, for a group holding half the
-    tags and with bonds already in the list (skipped)."""
+@pytest.mark.parametrize("block", [257, 1 << 16])
+def test_new_bonds_of_a_group_match_the_direct_formula_per_pair(monkeypatch, block):
+    """form_bonds (blocks of contacts, tags only past eps*) against the whole-graph expression:
+    the same pairs, neck areas (eq 7-12) and R_i + R_j bitwise, for a group holding half the
+    tags and with bonds already in the list (skipped); blocks of 257 contacts or one block."""
+    import fixes.fix_bond
     from mpi4py import MPI
 
     from coupler.errors import Where
@@ -493,6 +495,7 @@ def test_new_bonds_of_a_group_match_the_direct_formula_per_pair():
     g = LocalGraph(nlocal=n, tag=tag, x=np.zeros((n, 3)), radius=radius, mass=np.ones(n),
                    type=np.ones(n, dtype=np.int64), i=i, j=j, distance=distance, walls={},
                    comm=MPI.COMM_SELF, exchange=None)
+    monkeypatch.setattr(fixes.fix_bond, "_PAIR_BLOCK", block)
     fx = BondFix("glue", "all", f"eps_star {EPS_STAR} K_b {K_BOND}".split(), Where("test", 1))
     fx.members = np.zeros(n + 1, dtype=bool)
     fx.members[rng.choice(np.arange(1, n + 1), n // 2, replace=False)] = True
