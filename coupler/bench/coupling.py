@@ -82,7 +82,8 @@ def bed_atoms(n: int) -> int:
 
 
 def write_bed_script(path: pathlib.Path, n: int, effects: str, steps: int, platen_speed: float = 0.0,
-                     timestep: float = TIMESTEP, processors: str | None = None) -> pathlib.Path:
+                     timestep: float = TIMESTEP, processors: str | None = None,
+                     bond_ghost_cutoff: float | None = 0.5) -> pathlib.Path:
     """The compacted-bed scene (module docstring) with about n atoms (``bed_atoms(n)`` exactly).
 
     effects: none | fields | all. platen_speed (m/s, down) > 0 makes it a compaction.
@@ -102,6 +103,9 @@ def write_bed_script(path: pathlib.Path, n: int, effects: str, steps: int, plate
         The mechanics step (s).
     processors : str, optional
         A ``processors`` grid (e.g. "2 1 1").
+    bond_ghost_cutoff : float or None
+        ``comm_modify cutoff`` (m) of a script with bonds; None: LAMMPS's default (pair cutoff
+        plus skin, 0.165 m, already longer than a bond's 2 R (1 + rupture) = 0.1575 m).
 
     Returns
     -------
@@ -129,7 +133,7 @@ def write_bed_script(path: pathlib.Path, n: int, effects: str, steps: int, plate
         "atom_style      sphere",
         "atom_modify     map array",
         "boundary        f p p",
-        "comm_modify     vel yes" + (" cutoff 0.5" if bond else ""),
+        "comm_modify     vel yes" + (f" cutoff {bond_ghost_cutoff}" if bond and bond_ghost_cutoff else ""),
     ]
     if processors:
         lines.append(f"processors      {processors}")

@@ -36,7 +36,8 @@ import time
 
 from coupler.bench.coupling import bed_atoms, env, run_child, write_bed_script
 
-BENCH_VERSION = 2         # 2: each process measured on its own (VmHWM), stages (with the heap figures since)
+BENCH_VERSION = 3         # 2: each process measured on its own (VmHWM), stages (with the heap figures since);
+                          # 3: the coupled script with LAMMPS's default ghost cutoff, as the plain one
 N_FULL, N_QUICK = 50000, 5000
 STEPS = 10
 PLATEN_SPEED = 0.5        # m/s down: a compaction, so contacts and fields keep changing
@@ -276,7 +277,11 @@ def run(out_dir: pathlib.Path, quick: bool = False) -> dict:
     n = N_QUICK if quick else N_FULL
     start = time.perf_counter()
     plain = write_bed_script(work / "in.bed_none", n, "none", STEPS, platen_speed=PLATEN_SPEED)
-    coupled = write_bed_script(work / "in.bed_all", n, "all", STEPS, platen_speed=PLATEN_SPEED)
+    # the bonds' ghost cutoff as sinter/bond asks for it (2 R (1 + rupture), which LAMMPS's
+    # default ghost cutoff covers): the plain and the coupled script then share their
+    # comm_modify line (the coupling bench's generous 0.5 m holds 47% more ghost atoms than owned)
+    coupled = write_bed_script(work / "in.bed_all", n, "all", STEPS, platen_speed=PLATEN_SPEED,
+                               bond_ghost_cutoff=None)
     lmp, lmp_env = lmp_command(plain)
     lmp_kib, lmp_s = exec_peak_kib(lmp, work / "lmp", environment=lmp_env)
     none = run_child(plain, work / "sinter_none", module="coupler.bench.memory")
