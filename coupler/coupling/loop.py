@@ -282,6 +282,10 @@ class WindowLoop:
                 outcome = "reject"
             if outcome == "accept":
                 host.replay_window(cp, window, nsub, h)   # LAMMPS's time-dependent fixes, if any
+                # the window's start state and iterates are done with: released before the
+                # fixes' accept (their solves hold a run's memory peak; the checkpoint is 164 B
+                # per atom)
+                cp = measures = iterates = aligned = history = mech_inputs = inputs_now = None
                 host.acceleration.accept()
                 host.accept_window(window, nsub, k, errors, passes=passes, inferred=inferred)
                 host.dt = controller.after_accept(host.dt, lam)
