@@ -250,7 +250,8 @@ class WindowLoop:
                     for m in measures:
                         m.first = errors[m.name]
                 if history is not None:
-                    history[k] = (inputs_now, fingerprint, [a.copy() for a in iterates], errors)
+                    # the iterates themselves: nothing writes into them (each pass collects new ones)
+                    history[k] = (inputs_now, fingerprint, list(iterates), errors)
                     history.pop(k - 3, None)   # the 2-cycle test looks back three iterations
                 if not s.implicit:
                     outcome, lam = "accept", 1.0
