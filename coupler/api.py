@@ -195,6 +195,11 @@ class Context:
         self._warn = warn or (lambda text: None)
         self._fixes = tuple(fixes)
 
+    @property
+    def fixes(self) -> tuple:
+        """The run's sinter fixes, in the stage order their hooks are called in."""
+        return self._fixes
+
     def fix(self, fix_id: str):
         """The run's sinter fix with this ID, or None.
 

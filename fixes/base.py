@@ -334,6 +334,20 @@ class SinterFix:
         """
         return not self.has(api.AFTER_MECHANICS)
 
+    def reads_temperature_iterate(self) -> bool:
+        """Whether this fix's ``after_mechanics`` or ``accept`` reads ``d_temperature`` (a window's
+        iterate theta^{L+1,K}, before sinter/thermal's accept re-solves it). When no hook between
+        sinter/thermal's ``after_mechanics`` and its ``accept`` reads it and the window is
+        accepted whatever its fields (nothing feeds the mechanics), sinter/thermal solves eq 36
+        once per window, at the accept (fixes/fix_thermal.py ``_trial_unread``). Conservative
+        default: True for a fix with either hook.
+
+        Returns
+        -------
+        bool
+        """
+        return self.has(api.AFTER_MECHANICS) or self.has(api.ACCEPT)
+
     def values(self, ctx) -> dict:
         """Values of this fix's declared ``columns`` for the accepted window just finished.
 

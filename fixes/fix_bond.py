@@ -348,6 +348,11 @@ class BondFix(SinterFix):
     def reject(self, ctx) -> None:
         self._forces.forget_now()
 
+    def reads_temperature_iterate(self) -> bool:
+        """Its hooks read the bond list, the positions and the stiffness factors, never
+        ``d_temperature``."""
+        return False
+
     def mechanics_inputs(self):
         """The committed bond list (constant inside a window), as its sorted pair keys."""
         return self._bonded_keys()

@@ -322,6 +322,11 @@ class ElectricFix(SinterFix):
         if ctx.settings.current == "iteration":
             self.solve(ctx)
 
+    def reads_temperature_iterate(self) -> bool:
+        """Whether sigma depends on the temperature (a material or a ``sigma_law``): only then do
+        its solves read ``d_temperature``."""
+        return self.materials is not None or self.sigma_law[0] != "constant"
+
     def repeats_at_same_positions(self, settings) -> bool:
         """``current accepted`` (the paper's): no solve inside the iteration; ``current iteration``
         solves with the iterate's temperatures (sigma_law), so an iteration is no repeat."""
@@ -358,7 +363,7 @@ class ElectricFix(SinterFix):
         """Distributed: rows of this rank's own atoms, ghosts by LAMMPS's communication."""
         eng = ctx.engine
         # sigma(theta) only with a material or a sigma_law: else no ghost exchange for theta
-        depends = self.materials is not None or self.sigma_law[0] != "constant"
+        depends = self.reads_temperature_iterate()
         theta = g.spread(eng.field("temperature")) if depends and "temperature" in eng.fields else None
         sigma = self.conductivity(g, theta)
         a, area = g.pair_geometry()   # shared with sinter/thermal: once per graph

@@ -418,7 +418,30 @@ class ThermalFix(SinterFix):
         self.power_accepted = float(np.sum(heat + net.wall_power(theta)))
 
     def after_mechanics(self, ctx) -> None:
+        if self._trial_unread(ctx):
+            self.trial = None   # eq 36 is solved once, at the accept, with the accepted Joule heat
+            return
         self._step(ctx, ctx.graph)
+
+    def _trial_unread(self, ctx) -> bool:
+        """Whether this iteration's theta^{L+1,K} would be replaced before anything reads it: the
+        window is accepted at its first iteration whatever its fields (an implicit scheme and
+        no fix feeds the mechanics: coupler/coupling/loop.py sets that iteration's w to 0, so
+        Lambda and coupling.csv do not see theta), and no hook called between this
+        ``after_mechanics`` and this ``accept`` reads d_temperature (``reads_temperature_iterate``:
+        the after_mechanics of the fixes after this one, the accept of those before it, e.g.
+        sinter/electric when sigma depends on theta, a pid supply's sensor). The accept then
+        solves eq 36 with the Joule heat of the accepted state, as it re-solves a trial whose
+        Joule heat changed (``current accepted``) and keeps a trial whose Joule heat did not:
+        both give what the one solve at the accept gives (the same inputs, the same bits), one
+        solve per window fewer. The same answer on every rank (settings and fix types only)."""
+        fixes = ctx.fixes
+        if not (self.distributed and ctx.iteration == 1 and getattr(ctx.settings, "implicit", False)
+                and self in fixes) or any(fx.feeds_mechanics for fx in fixes):
+            return False
+        me = fixes.index(self)
+        return not any(fx.reads_temperature_iterate() for n, fx in enumerate(fixes)
+                       if (n > me and fx.has(api.AFTER_MECHANICS)) or (n < me and fx.has(api.ACCEPT)))
 
     @property
     def distributed(self) -> bool:
@@ -509,7 +532,8 @@ class ThermalFix(SinterFix):
         """accept() on own rows: each rank updates the rows of its own atoms (see _refresh)."""
         eng = ctx.engine
         heat = _own_joule(eng, g)
-        if g.allmax(float(not np.array_equal(heat, self.trial[3]))) > 0.0:
+        # no trial (_trial_unread: on every rank), or ``current accepted`` changed its Joule heat
+        if self.trial is None or g.allmax(float(not np.array_equal(heat, self.trial[3]))) > 0.0:
             self._step(ctx, ctx.graph, rate=True)   # ``current accepted``: see accept()
         tags, theta_trial, rate, heat_trial = self.trial
         if rate is None:   # the trial's (Q+H)^{L+1}, left out by its step (the same bits)
