@@ -55,3 +55,42 @@ def test_a_fix_reading_the_trial_temperature_keeps_the_trial(tmp_path):
     # sigma(theta) (eq 50): sinter/electric's accept solves with the iterate's temperatures
     summary, _ = _bed_run(tmp_path, "sigmoid", sigma_law="sigmoid 600 1.0 0.01")
     assert summary["thermal_solves"] == 2 * WINDOWS
+
+
+def test_contact_arrays_are_reused_only_when_no_graph_holds_them():
+    """FieldComm.contacts writes the touching pairs' distances and areas into kept arrays when
+    no graph of an earlier call is alive (no fresh pages per window), and into new ones while
+    one is: a live graph's values never change under it."""
+    import math
+    import weakref
+
+    from coupler.engine import Engine
+    from coupler.graph import build_graph
+
+    a = 0.97 * 0.15 * math.sqrt(2.0)
+    eng = Engine()
+    try:
+        for line in ["units si", "atom_style sphere", "atom_modify map array", "boundary p p p",
+                     "comm_modify vel yes", "region box block 0 0.6 0 0.6 0 0.6 units box", "create_box 1 box",
+                     f"lattice fcc {a} origin 0.25 0.25 0.25", "create_atoms 1 box",
+                     "set type 1 diameter 0.15", "set type 1 density 2000", "neighbor 0.03 bin",
+                     "pair_style granular", "pair_coeff * * hertz/material 1e7 0.3 0.3 tangential linear_nohistory 1.0 0.1",
+                     "run 0"]:
+            eng.command(line)
+        live = build_graph(eng).local
+        kept = {name: np.array(v) for name, v in (("d", live.distance), ("a", live.pair_geometry()[0]),
+                                                   ("area", live.pair_geometry()[1]))}
+        eng.command("displace_atoms all random 0.0002 0.0002 0.0002 5 units box")
+        eng.command("run 0")
+        moved = build_graph(eng).local
+        assert not np.array_equal(moved.distance, kept["d"])   # the positions changed...
+        for name, values in zip(kept, (live.distance, *live.pair_geometry())):
+            assert np.array_equal(values, kept[name]), name     # ... the live graph's values did not
+        buffers = {name: weakref.ref(v) for name, v in live.exchange._contact_buffers.items()}   # not held
+        expected = np.array(moved.distance)
+        del moved   # released: the next call writes its arrays again
+        again = build_graph(eng).local
+        assert again.distance.base is buffers["d"]() is not None and np.array_equal(again.distance, expected)
+        assert np.array_equal(live.distance, kept["d"])
+    finally:
+        eng.close()
