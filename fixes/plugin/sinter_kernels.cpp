@@ -90,6 +90,20 @@ extern "C" int sinter_adjacency_degree(void *handle, const char *id, long m, con
   return 0;
 }
 
+// the rate of heat_rate below from its folded conductive product (own rows)
+static void rate_from_product(const double *product, long nlocal, long nwall, const int64_t *wall_p,
+                              const double *wall_g, const double *wall_t, const double *joule, const double *slots,
+                              double *out, double *walls_out, double *base_out)
+{
+  std::fill(walls_out, walls_out + nlocal, 0.0);
+  for (long q = 0; q < nwall; q++) walls_out[wall_p[q]] += wall_g[q] * (wall_t[q] - slots[wall_p[q]]);
+  for (long s = 0; s < nlocal; s++) {
+    const double base = -product[s] + walls_out[s];
+    if (base_out) base_out[s] = base;
+    out[s] = base + joule[s];
+  }
+}
+
 // (Q + H)_i at the temperatures slots[0..nlocal) (ghost slots filled here) into out, the walls'
 // part alone into walls_out: -(L theta) + wall power + joule, in that order (heat_rate_local);
 // base_out (if not null) the same without the Joule heat, so that base + joule is out bitwise
@@ -109,13 +123,7 @@ static void heat_rate(LAMMPS *lmp, FixSinterComm *fix, long m, const int64_t *ci
     product[cj[k]] -= flow;
   }
   fold(lmp, fix, product.data());
-  std::fill(walls_out, walls_out + nlocal, 0.0);
-  for (long q = 0; q < nwall; q++) walls_out[wall_p[q]] += wall_g[q] * (wall_t[q] - slots[wall_p[q]]);
-  for (long s = 0; s < nlocal; s++) {
-    const double base = -product[s] + walls_out[s];
-    if (base_out) base_out[s] = base;
-    out[s] = base + joule[s];
-  }
+  rate_from_product(product.data(), nlocal, nwall, wall_p, wall_g, wall_t, joule, slots, out, walls_out, base_out);
 }
 
 extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, const int64_t *ci,
@@ -130,17 +138,25 @@ extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, co
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
   LAMMPS *lmp = (LAMMPS *) handle;
-  static std::vector<double> degree, wall_diagonal, rate_star, walls;
+  static std::vector<double> degree, wall_diagonal, rate_star, walls, product;
   degree.assign(nslots, 0.0);
+  product.assign(nslots, 0.0);
   wall_diagonal.assign(nlocal, 0.0);
   rate_star.resize(nlocal);
   walls.resize(nlocal);
-  // theta* = theta^n with the held particles at their value; the operator's weights and diagonal
+  // theta* = theta^n with the held particles at their value, spread to the ghost slots
   for (long s = 0; s < nlocal; s++) slots[s] = held[s] ? held_value[s] : theta_now[s];
+  spread(lmp, fix, slots);
+  // one pass over the contacts: the operator's weights and degrees, and the conductive flows at
+  // theta* (heat_rate's product); each sum is accumulated in contact order, as in two passes
   for (long k = 0; k < m; k++) {
+    const int64_t a = ci[k], b = cj[k];
     w[k] = phi * G[k];
-    degree[ci[k]] += w[k];
-    degree[cj[k]] += w[k];
+    degree[a] += w[k];
+    degree[b] += w[k];
+    const double flow = G[k] * (slots[a] - slots[b]);
+    product[a] += flow;
+    product[b] -= flow;
   }
   fold(lmp, fix, degree.data());
   for (long q = 0; q < nwall; q++) wall_diagonal[wall_p[q]] += wall_g[q];
@@ -148,10 +164,11 @@ extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, co
     extra[s] = phi * wall_diagonal[s] + capacity_rate[s];
     diagonal[s] = degree[s] + extra[s];
   }
-  // right-hand side (1 - phi) (Q + H)^n + phi (Q + H)(theta*) on free rows; the warm start is
-  // the explicit increment (Q + H)^n / (m C / dt)
-  heat_rate(lmp, fix, m, ci, cj, G, nlocal, nslots, nwall, wall_p, wall_g, wall_t, joule, slots,
-            rate_star.data(), walls.data(), rate_base);
+  // right-hand side (1 - phi) (Q + H)^n + phi (Q + H)(theta*) on free rows (heat_rate's
+  // operations on the product above); the warm start is the explicit increment (Q + H)^n / (m C / dt)
+  fold(lmp, fix, product.data());
+  rate_from_product(product.data(), nlocal, nwall, wall_p, wall_g, wall_t, joule, slots, rate_star.data(),
+                    walls.data(), rate_base);
   for (long s = 0; s < nlocal; s++) {
     rhs[s] = held[s] ? 0.0 : (1.0 - phi) * rate_now[s] + phi * rate_star[s];
     x0[s] = capacity_rate[s] > 0.0 ? rate_now[s] / capacity_rate[s] : 0.0;
