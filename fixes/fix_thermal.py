@@ -263,8 +263,19 @@ class ThermalFix(SinterFix):
         numpy.ndarray, shape (n,)
             m_i C_i (J/K).
         """
-        if self.tables is None:
-            return g.mass * self.per_type(self.capacity, g, "capacity")
+        if self.tables is None:   # constant C: once per graph (the step and the window cap)
+            cached = getattr(self, "_capacity_of", None)
+            if cached is not None and cached[0]() is g:
+                return cached[1]
+            values = g.mass * self.per_type(self.capacity, g, "capacity")
+
+            def forget(ref, fix=weakref.ref(self)):   # not kept beyond its graph (the memory bench's peak)
+                owner = fix()
+                if owner is not None and getattr(owner, "_capacity_of", (None,))[0] is ref:
+                    owner._capacity_of = None
+
+            self._capacity_of = (weakref.ref(g, forget), values)
+            return values
         self._check_types(g)
         return g.mass * self.tables[0](g.type, theta)
 

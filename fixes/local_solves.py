@@ -448,11 +448,15 @@ def nothing_to_solve(theta, rate, heat, network, held_temperature, allmax=None) 
     -------
     bool
     """
-    t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), network.wall_particles.shape)
-    boundary = np.concatenate([np.atleast_1d(np.asarray(held_temperature, dtype=float)), t_wall])
-    theta = np.asarray(theta, dtype=float)
-    local = np.array([theta.max(initial=-np.inf), -theta.min(initial=np.inf), boundary.max(initial=-np.inf),
-                      -boundary.min(initial=np.inf), float(np.any(heat != 0.0) or np.any(rate != 0.0))])
+    source = float(np.asarray(heat).any() or np.asarray(rate).any())   # a nonzero (or NaN) value
+    if source > 0.0:   # the answer is False whatever the rest: the same reduction, unread values
+        local = np.array([0.0, 0.0, 0.0, 0.0, source])
+    else:
+        t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), network.wall_particles.shape)
+        boundary = np.concatenate([np.atleast_1d(np.asarray(held_temperature, dtype=float)), t_wall])
+        theta = np.asarray(theta, dtype=float)
+        local = np.array([theta.max(initial=-np.inf), -theta.min(initial=np.inf), boundary.max(initial=-np.inf),
+                          -boundary.min(initial=np.inf), source])
     hi, neg_lo, b_hi, neg_b_lo, source = local if allmax is None else allmax(local)
     if source > 0.0 or not np.isfinite(hi) or hi != -neg_lo:
         return False
