@@ -187,6 +187,7 @@ class Engine:
         self._restored: Checkpoint | None = None
         self._plugin_walls: list[str] = []
         self._checkpoints = 0
+        self._order_memo = None   # [local tags, their stable argsort, its inverse or None]: tag_order()
         # the coupled run's output gate (fixes/plugin/outputs.py OutputGate) while it is closed,
         # and the run's first and last step for LAMMPS's time-dependent fixes (run ... start/stop)
         self._gate = None
@@ -688,6 +689,36 @@ class Engine:
         """
         return self.atoms("id")
 
+    def tag_order(self) -> np.ndarray:
+        """The stable argsort of the local atoms' tags (``tags()[order]`` is sorted), kept while
+        LAMMPS keeps its local order: between two passes it reorders atoms only when it sorts or
+        migrates them, so the checkpoint, the restore and the mechanics-input fingerprint of a
+        window share one sort (a read-only array: do not write to it).
+
+        Returns
+        -------
+        ndarray of int
+        """
+        tags = self.tags()
+        memo = self._order_memo
+        if memo is None or len(memo[0]) != len(tags) or not np.array_equal(memo[0], tags):
+            order = np.argsort(tags, kind="stable")
+            order.flags.writeable = False
+            memo = self._order_memo = [tags.copy(), order, None]
+        return memo[1]
+
+    def _rank_of_tags(self) -> np.ndarray:
+        """Each local atom's position among the sorted local tags (the inverse of
+        :meth:`tag_order`; what ``np.searchsorted(sorted_tags, tags)`` gives for unique tags)."""
+        order = self.tag_order()
+        memo = self._order_memo
+        if memo[2] is None:
+            inverse = np.empty_like(order)
+            inverse[order] = np.arange(len(order))
+            inverse.flags.writeable = False
+            memo[2] = inverse
+        return memo[2]
+
     def fix_per_atom_array(self, fix_id: str) -> np.ndarray:
         """Per-atom array of a fix (e.g. ``fix wall/gran ... contacts``), local atoms.
 
@@ -764,7 +795,7 @@ class Engine:
         if fresh:
             self.setup()
         tags = self.tags()
-        order = np.argsort(tags, kind="stable")
+        order = self.tag_order()
         self._checkpoints += 1
         # indexing by ``order`` copies already (a second .copy() was a transient of the whole state)
         cp = Checkpoint(step=self.step, time=self.time, dt=self.dt, tags=tags[order], fresh=fresh,
@@ -826,10 +857,11 @@ class Engine:
         """Write ``cp``'s arrays (all, or ``names``) to the atoms by tag; True if atoms moved rank."""
         wanted = [n for n in cp.arrays if (names is None or n in names) and (fields or not n.startswith("d_"))]
         tags = self.tags()
-        same_here = len(tags) == len(cp.tags) and np.array_equal(np.sort(tags), cp.tags)
-        same = self.comm.allreduce(bool(same_here), op=MPI.LAND)
+        same_here = len(tags) == len(cp.tags) and np.array_equal(tags[self.tag_order()], cp.tags)
+        same = self.comm.allreduce(bool(same_here), op=MPI.LAND) if self.comm.Get_size() > 1 else same_here
         if same:
-            index = np.searchsorted(cp.tags, tags)
+            # the checkpoint's tags are sorted and unique: atom k's row there is its rank among them
+            index = self._rank_of_tags()
             for name in wanted:
                 self.atoms(name)[...] = cp.arrays[name][index]
             return False

@@ -248,7 +248,9 @@ class BondFix(SinterFix):
             self.tag_i, self.tag_j, self.area = self.tag_i[keep], self.tag_j[keep], self.area[keep]
             self.radius_sum = self.radius_sum[keep]
             self.ruptured += n
-        self._hand_over()
+            self._hand_over()
+        # (none ruptured on any rank: the C++ fix holds this list already and no rupture flag is
+        # set, so handing it over again would only copy it and redo its atom-map look-up)
         return n
 
     @property

@@ -422,9 +422,11 @@ class SoftenFix(SinterFix):
         """Factors ordered by atom tag (with the tags), so a re-sort of LAMMPS's local atoms
         between iterations does not count as a change."""
         eng = self.engine
-        tags = eng.tags()
-        order = np.argsort(tags, kind="stable")
-        return np.stack([tags[order].astype(float), np.array(eng.field("stiffness"))[order]])
+        order = eng.tag_order()   # one sort while LAMMPS keeps its local order (the window's passes)
+        known = getattr(self, "_sorted_tags", None)
+        if known is None or known[0] is not order:
+            known = self._sorted_tags = (order, eng.tags()[order].astype(float))
+        return np.stack([known[1], eng.field("stiffness")[order]])
 
     def state(self) -> dict:
         # the factors themselves are LAMMPS per-atom data (d_stiffness), saved in its restart file
