@@ -234,6 +234,7 @@ class SoftenFix(SinterFix):
     needs = ("temperature",)
     fields = ("stiffness",)
     feeds_mechanics = True
+    needs_plugin = True     # an atom created in a pass gets factor 1 from the plugin's SINTER/INITIAL
     mask = api.SETUP | api.BEFORE_MECHANICS
     post_fields = (api.PostField("stiffness", "", "stiffness factor s"),)
     outputs = (api.Output("stiffness_factor_min", "", "smallest factor so far"), api.Output("softening_laws"))
@@ -372,8 +373,12 @@ class SoftenFix(SinterFix):
     def declare(self, engine) -> None:
         self.engine = engine
         # fix property/atom starts at 0, which hertz/material would divide by
-        if engine.natoms:   # (an empty box: atoms created later get 1 through new_atoms)
+        if engine.natoms:
             engine.command("set group all d_stiffness 1.0")
+        # an atom LAMMPS creates inside a pass (fix pour, fix deposit) would otherwise start with
+        # whatever its slot held (a ghost's factor on more than one rank, 0 on one) until
+        # new_atoms gives it 1 at the window's end (fixes/plugin/fix_sinter_initial.h)
+        engine.command(f"fix {self.id}_initial all SINTER/INITIAL d_stiffness 1.0")
 
     def setup(self, ctx) -> None:
         self.prepare(ctx.engine)

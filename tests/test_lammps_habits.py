@@ -452,6 +452,37 @@ def test_pour_with_repeated_passes_on_two_ranks(tmp_path, poured_plain):
             assert np.all(rows[:, 5] == 300.0)
 
 
+def test_deposit_on_two_ranks_as_on_one(tmp_path):
+    """fix deposit in a coupled run whose fields act on the mechanics (a heated floor, softening;
+    tests/scenes/in.deposit_heated), the box cut through the deposit region: 1 and 2 ranks give
+    the same final state per atom id (positions, velocities, temperatures, stiffness factors).
+    Two defects broke it: pair granular/soften left the radii fix deposit (and pour) will insert
+    out of its cutoff, so a run begun on an empty box had no ghost atoms and the deposited atoms
+    did not touch across the rank boundary; and an atom LAMMPS creates inside a pass took the
+    stiffness factor its slot held (a ghost's on 2 ranks, 0 on 1) until the window's end.
+    1e-9: the contacts' sums run in another order on 2 ranks (measured: bitwise equal)."""
+    import subprocess
+    import sys
+
+    from conftest import MPIRUN, subprocess_env
+
+    scene = REPO / "tests" / "scenes" / "in.deposit_heated"
+    finals = {}
+    for ranks in (1, 2):
+        cmd = [sys.executable, "-m", "coupler", "run", str(scene), "--out", f"out{ranks}", "--quiet"]
+        if ranks > 1:
+            cmd = [str(MPIRUN), "-np", str(ranks)] + cmd
+        result = subprocess.run(cmd, cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stderr
+        finals[ranks] = np.loadtxt(tmp_path / f"out{ranks}" / "final.dump", skiprows=9)
+    one, two = finals[1], finals[2]
+    assert one.shape == (30, 9) and one[:, 0].tolist() == list(range(1, 31))
+    # the scene does what it is for: atoms on both sides of the cut, heated through contacts
+    assert (one[:, 1] < 5).sum() >= 5 and (one[:, 1] > 5).sum() >= 5
+    assert (one[:, 7] > 300.0).sum() >= 10 and one[:, 8].min() < 0.75
+    np.testing.assert_allclose(two, one, rtol=1e-9, atol=1e-12)
+
+
 # ---- the acceptance scene ---------------------------------------------------------------------
 def _mechanics_only(text: str) -> str:
     """The scene without its sinter lines: what lmp runs (the sinter outputs replaced by 0)."""

@@ -318,10 +318,20 @@ void PairGranularSoften::init_style()
     fix_history = nullptr;
   }
 
-  // largest radius per type sets the cutoff, as pair granular does for present atoms
+  // largest radius per type sets the cutoff, as pair granular does: of the atoms present and
+  // of those fix pour and fix deposit will insert (their largest radius per type). Without the
+  // latter a run that starts on an empty box has a zero cutoff, hence no ghost atoms: on more
+  // than one rank the inserted atoms would not see each other across a rank boundary.
   int ntypes = atom->ntypes;
   double *onerad = new double[ntypes + 1];
   for (int i = 0; i <= ntypes; i++) onerad[i] = 0.0;
+  for (const char *inserter : {"^pour", "^deposit"})
+    for (auto &ifix : modify->get_fix_by_style(inserter))
+      for (int itype = 1; itype <= ntypes; itype++) {
+        int dim = itype;
+        auto *future = static_cast<double *>(ifix->extract("radius", dim));
+        if (future && *future > onerad[itype]) onerad[itype] = *future;
+      }
   for (int i = 0; i < atom->nlocal; i++)
     if (atom->radius[i] > onerad[atom->type[i]]) onerad[atom->type[i]] = atom->radius[i];
   MPI_Allreduce(&onerad[1], &maxrad[1], ntypes, MPI_DOUBLE, MPI_MAX, world);

@@ -7,6 +7,7 @@
 #include "fix_sinter_comm.h"
 #include "fix_sinter_globals.h"
 #include "fix_sinter_history.h"
+#include "fix_sinter_initial.h"
 #include "fix_wall_gran_soften.h"
 #include "pair_granular_soften.h"
 
@@ -62,6 +63,11 @@ static Fix *fix_sinter_globals_creator(LAMMPS *lmp, int argc, char **argv)
   return new FixSinterGlobals(lmp, argc, argv);
 }
 
+static Fix *fix_sinter_initial_creator(LAMMPS *lmp, int argc, char **argv)
+{
+  return new FixSinterInitial(lmp, argc, argv);
+}
+
 static Fix *fix_wall_gran_soften_creator(LAMMPS *lmp, int argc, char **argv)
 {
   return new FixWallGranSoften(lmp, argc, argv);
@@ -109,5 +115,11 @@ extern "C" void lammpsplugin_init(void *lmp, void *handle, void *regfunc)
   plugin.name = "SINTER/GLOBALS";
   plugin.info = "global outputs of a sinter fix (lammps-sinter)";
   plugin.creator.v2 = (lammpsplugin_factory2 *) &fix_sinter_globals_creator;
+  (*register_plugin)(&plugin, lmp);
+
+  // created by the Python fix sinter/soften: the stiffness factor of atoms created in a run
+  plugin.name = "SINTER/INITIAL";
+  plugin.info = "initial per-atom property values of atoms created during a run (lammps-sinter)";
+  plugin.creator.v2 = (lammpsplugin_factory2 *) &fix_sinter_initial_creator;
   (*register_plugin)(&plugin, lmp);
 }
