@@ -22,6 +22,7 @@ import numpy as np
 # with RTLD_GLOBAL so that liblammps resolves against it (docs/design.md sec. 3).
 from mpi4py import MPI  # noqa: E402  (order matters)
 from coupler.errors import LammpsError  # noqa: E402
+from coupler.thermo_format import thermo_keyword  # noqa: E402
 import lammps as _lammps  # noqa: E402
 from lammps import (  # noqa: E402
     LMP_STYLE_ATOM,
@@ -51,30 +52,8 @@ _UNFIX = re.compile(r"^\s*unfix\s+(\S+)")
 _READ_RESTART = re.compile(r"^\s*read_restart\s")
 
 
-# LAMMPS's thermo header names whose keyword is not the name in lower case (src/thermo.cpp)
-_THERMO_HEADERS = {"PotEng": "pe", "KinEng": "ke", "TotEng": "etotal", "Volume": "vol", "T/CPU": "tpcpu",
-                   "S/CPU": "spcpu", "CPULeft": "cpuremain", "TimeoutLeft": "timeremain", "E_impro": "eimp"}
-
 # thermo keywords LAMMPS evaluates only inside a run (timings)
 _THERMO_RUN_ONLY = ("Elapsed", "Elaplong", "CPU", "T/CPU", "S/CPU", "CPULeft")
-
-
-def thermo_keyword(header: str) -> str:
-    """The thermo keyword of a LAMMPS thermo header (PotEng -> pe, E_pair -> epair, Temp -> temp).
-
-    Parameters
-    ----------
-    header : str
-
-    Returns
-    -------
-    str
-    """
-    if header in _THERMO_HEADERS:
-        return _THERMO_HEADERS[header]
-    if header.startswith("E_"):
-        return "e" + header[2:].lower()
-    return header.lower()
 
 
 def _clean_lammps_message(text: str) -> str:

@@ -237,6 +237,12 @@ class Interpreter:
             self.lammps(cmd)
             words = self.expand(cmd).split()
             self.thermo_every = int(words[1]) if len(words) == 2 and words[1].isdigit() else self.thermo_every
+        elif name in ("thermo_style", "thermo_modify"):
+            self.lammps(cmd)   # LAMMPS checks the command; the coupled run's lines follow it
+            if name == "thermo_style":
+                self.thermo_format.reset()   # a new Thermo in LAMMPS: every thermo_modify is gone
+            else:
+                self.thermo_format.modify(split_words(self.expand(cmd), cmd.where)[1:], cmd.where)
         elif name == "read_restart":
             text = self.with_input_path(cmd)
             restart_path = split_words(text, cmd.where)[1]

@@ -10,7 +10,11 @@ import csv
 import json
 import math
 import os
+import time
 from pathlib import Path
+
+from coupler.thermo_format import ThermoFormat
+
 
 def write_json_atomic(path: Path, data: dict) -> None:
     """summary.json-style JSON written to a temporary name and renamed (NaN/inf as null).
@@ -313,11 +317,11 @@ class ThermoOutput:
     LAMMPS computes the script's ``thermo_style`` itself (``Engine.thermo_now``); this class
     prints it as LAMMPS does: a header and the first line when a run starts, a line whenever an
     accepted state crosses a multiple of ``thermo N`` (every state with N = 1), the run's last
-    state, and LAMMPS's "Loop time" line, in LAMMPS's one-line format (integers ``{:10d}``,
-    floats ``{:< 14.8g}``; header cells centred in 11 and 14 characters). Rank 0 writes them to
-    the terminal and appends them to the script's log file, which LAMMPS has closed meanwhile
-    (its output of the stagger's passes goes to ``log.windows.lammps`` only with
-    ``--log-windows``).
+    state, and LAMMPS's "Loop time" line, in the script's thermo_modify line, format and colname
+    (coupler/thermo_format.py; by default LAMMPS's one-line format, integers ``%10d``, floats
+    ``% -14.8g``, header cells centred in 11 and 14 characters). Rank 0 writes them to the
+    terminal and appends them to the script's log file, which LAMMPS has closed meanwhile (its
+    output of the stagger's passes goes to ``log.windows.lammps`` only with ``--log-windows``).
 
     Parameters
     ----------
@@ -329,19 +333,23 @@ class ThermoOutput:
         Whether this rank prints to the terminal (rank 0, not --quiet).
     writes : bool
         Whether this rank writes the log (rank 0).
+    style : coupler.thermo_format.ThermoFormat, optional
+        The script's thermo_modify settings (None: LAMMPS's defaults).
     """
 
-    def __init__(self, every: int, log_path, show: bool, writes: bool):
+    def __init__(self, every: int, log_path, show: bool, writes: bool, style: ThermoFormat | None = None):
         self.every = int(every)
         self.log_path = log_path
         self.show = show
         self.writes = writes
+        self.style = style if style is not None else ThermoFormat()
         self.fd = 1
         self.last_step: int | None = None
+        self._started = time.perf_counter()
 
-    @staticmethod
-    def header_text(values: dict) -> str:
-        """The header line of ``values`` (keyword -> value) as LAMMPS prints it.
+    def header_text(self, values: dict) -> str | None:
+        """The header of ``values`` (keyword -> value) as LAMMPS prints it (None: none, style
+        multi).
 
         Parameters
         ----------
@@ -350,24 +358,27 @@ class ThermoOutput:
 
         Returns
         -------
-        str
+        str or None
         """
-        return " ".join(("{:^11}" if _integer(v) else "{:^14}").format(k) for k, v in values.items())
+        return self.style.header(values)
 
-    @staticmethod
-    def line_text(values: dict) -> str:
+    def line_text(self, values: dict, step: int = 0, cpu: float = 0.0) -> str:
         """One thermo line of ``values`` as LAMMPS prints it.
 
         Parameters
         ----------
         values : dict
             From ``Engine.thermo_now``.
+        step : int
+            The state's step (style multi's banner).
+        cpu : float
+            Seconds since the run began (style multi's banner).
 
         Returns
         -------
         str
         """
-        return " ".join(("{:10d} " if _integer(v) else "{:< 14.8g}").format(v) for v in values.values())
+        return self.style.line(values, step, cpu)
 
     def start(self, step: int, values: dict) -> None:
         """A run starts: the header and the line of the current state.
@@ -377,8 +388,11 @@ class ThermoOutput:
         step : int
         values : dict
         """
-        self.emit(self.header_text(values))
-        self.emit(self.line_text(values))
+        self._started = time.perf_counter()
+        header = self.header_text(values)
+        if header is not None:
+            self.emit(header)
+        self.emit(self.line_text(values, step, 0.0))
         self.last_step = step
 
     def due(self, step: int) -> bool:
@@ -404,7 +418,7 @@ class ThermoOutput:
         step : int
         values : dict
         """
-        self.emit(self.line_text(values))
+        self.emit(self.line_text(values, step, time.perf_counter() - self._started))
         self.last_step = step
 
     def finish(self, seconds: float, procs: int, steps: int, atoms: int) -> None:
@@ -419,6 +433,9 @@ class ThermoOutput:
             LAMMPS steps of the run (the accepted trajectory's).
         atoms : int
         """
+        footer = self.style.footer()
+        if footer is not None:
+            self.emit(footer)
         self.emit(f"Loop time of {seconds:g} on {procs} procs for {steps} steps with {atoms} atoms\n")
 
     def setup_text(self, path) -> None:
@@ -441,9 +458,15 @@ class ThermoOutput:
         kept, in_thermo = [], False
         for line in lines:
             words = line.split()
-            if words[:1] == ["Step"]:
+            # the set-up's thermo block follows the memory line, in any thermo_modify line style
+            # (one: a header, whatever its colnames; yaml: "---"; multi: a "---- Step" banner)
+            memory = line.startswith("Per MPI rank memory allocation")
+            if memory or words[:1] == ["Step"] or line == "---" or line.startswith("------------ Step"):
+                if memory:
+                    kept.append(line)
                 in_thermo = True
-            elif line.startswith("Loop time of"):
+                continue
+            if line.startswith("Loop time of"):
                 in_thermo = False
                 continue
             if in_thermo or words[:1] in (["run"], ["log"]) or not line.strip():
@@ -476,7 +499,3 @@ class ThermoOutput:
         if self.writes and self.log_path:
             with open(self.log_path, "a") as log:
                 log.write(text + "\n")
-
-
-def _integer(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)

@@ -31,6 +31,7 @@ from coupler.run_folder import claim_run_folder
 from coupler.signals import SignalWatch
 from coupler.interpreter import Interpreter
 from coupler.output import CouplingLog, write_json_atomic
+from coupler.thermo_format import ThermoFormat
 from coupler.readahead import ReadAhead, Scene
 
 
@@ -108,6 +109,7 @@ class Runner(ReadAhead, Interpreter):
         }
         self.coupling_log: CouplingLog | None = None
         self.thermo_every = 0   # the script's `thermo N`: the coupled run prints a line every N steps
+        self.thermo_format = ThermoFormat()   # its thermo_modify line/format/colname (coupler/thermo_format.py)
         self.log_windows = log_windows   # --log-windows: LAMMPS's output of every stagger pass
         self.stagger = None
         self._fix_by_id: dict = {}

@@ -274,10 +274,10 @@ class Stagger(LammpsView):
         # under lmp (run N start/stop): the set-ups and thermo use the span too (coupler/engine.py)
         eng.run_bounds = self.run_span
         show = self.comm.Get_rank() == 0 and not self.runner.quiet
-        self.thermo = ThermoOutput(self.runner.thermo_every, self.runner.log_file, show, self.comm.Get_rank() == 0)
-        # LAMMPS's output of the run's set-up goes to the log as lmp's does (its thermo block
-        # aside, ThermoOutput.setup_text); of the stagger's passes: off the terminal, into
-        # log.windows.lammps with --log-windows, else nowhere
+        self.thermo = ThermoOutput(self.runner.thermo_every, self.runner.log_file, show, self.comm.Get_rank() == 0,
+                                   self.runner.thermo_format)
+        # LAMMPS's output of the run's set-up goes to the log as lmp's does (its thermo block aside,
+        # ThermoOutput.setup_text); of the passes: off the terminal, into log.windows.lammps with --log-windows
         eng.command(f"log {SETUP_LOG}")
         wall = time.perf_counter()
         try:

@@ -61,6 +61,8 @@ CASES = {
                                    "f_heat[7]: fix heat has 6 global values: [1] theta_mean (K)"),
     "stagger-global-out-of-range": ("thermo_style custom step f_stagger[9]", [THERMAL], [],
                                     "fix stagger has 8 global values"),
+    "thermo-format-two-values": ('thermo_modify format float "%g %g"', [THERMAL], [],
+                                 "thermo_modify format float: '%g %g' has 2 conversions: a column takes one value"),
     "time-dependent-mechanics-fix": ("run 5", [THERMAL, "fix dtr all dt/reset 10 NULL 1e-3 0.01"], [],
                                      "fix dtr dt/reset is time-dependent and acts on the mechanics"),
     "sinter-fix-inside-if": ('if "1 == 1" then "fix heat all sinter/thermal temperature 300 capacity 800 '
