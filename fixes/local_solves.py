@@ -351,6 +351,8 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     network_args = (g.i, g.j, network.conductance, g.n, index, network.wall_conductance, t_wall, is_held)
     state = (theta_now, theta_star, is_held, capacity_rate, rate_now)
     kept = _kept_step(g, memo, network, state, joule_next, phi, rtol)
+    if kept is None and memo:   # another step: the last one's arrays go before this one's are made
+        memo.clear()
     if kept is not None and kept.get("step") is not None:   # the same step: its answer
         step = kept["step"]
         rate, walls = step.rate, step.wall_power
