@@ -99,12 +99,6 @@ class LocalGraph:
         """Particle volumes 4/3 pi R^3 (m^3) per slot."""
         return (4.0 / 3.0) * np.pi * self.radius**3
 
-    @property
-    def own_volume(self) -> np.ndarray:
-        """:attr:`volume` of the own atoms only (the same values; R^3 is a pow per element, the
-        ghost slots' ~0.05 ms at 1e4 of nothing)."""
-        return (4.0 / 3.0) * np.pi * self.radius[: self.nlocal] ** 3
-
     def pair_geometry(self) -> tuple[np.ndarray, np.ndarray]:
         """Contact radius a_ij (m) and area A_ij (m^2) of this rank's contacts (eq 7-12), once
         per graph (the current and the heat both need them).

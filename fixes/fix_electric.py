@@ -380,7 +380,7 @@ class ElectricFix(SinterFix):
             if res.open_circuit:
                 return self._skip(ctx, eng.natoms, "open circuit (no cluster touches two electrodes)")
             current = res.J
-            joule = electric.zohdi_joule_heat(res.J, sigma[own], g.own_volume, self.absorption)
+            joule = electric.zohdi_joule_heat(res.J, sigma[own], g.volume[own], self.absorption)
         else:
             anode, cathode = touching[self.anode], touching[self.cathode]
             a_anode, area_anode = wall_contact_area(g.radius[anode.index], anode.overlap)
