@@ -49,6 +49,11 @@ CONTACT_HISTORY_FIX = "SINTER_CONTACT_HISTORY"
 _PLUGIN_WALL_FIX = re.compile(r"^\s*fix\s+(\S+)\s+\S+\s+wall/gran/soften(\s|$)")
 _UNFIX = re.compile(r"^\s*unfix\s+(\S+)")
 _READ_RESTART = re.compile(r"^\s*read_restart\s")
+#: f_NAME in a command (NAME may be empty: f_${id} names a fix only after substitution)
+_FIX_NAME = re.compile(r"(?<![A-Za-z0-9_])f_([A-Za-z0-9_]*)")
+#: a name that substitution may assemble from pieces: a substitution right after "f"/"f_" or
+#: right before a name character or another substitution (``f${x}``, ``${a}heat``, ``${a}${b}``)
+_ASSEMBLED = re.compile(r"(?<![A-Za-z0-9_])f_?\$|[})][A-Za-z0-9_$]|\$[A-Za-z0-9_][A-Za-z0-9_$]")
 
 
 # LAMMPS's thermo header names whose keyword is not the name in lower case (src/thermo.cpp)
@@ -188,6 +193,10 @@ class Engine:
         self._plugin_walls: list[str] = []
         self._checkpoints = 0
         self._order_memo = None   # [local tags, their stable argsort, its inverse or None]: tag_order()
+        # what the commands so far could read of a fix's global values (fix_reference_possible)
+        self._fix_names: set[str] = set()   # NAME of every f_NAME in a command
+        self._assembled_names = False       # a command may assemble a name by substitution
+        self._reference_answer = None
         # the coupled run's output gate (fixes/plugin/outputs.py OutputGate) while it is closed,
         # and the run's first and last step for LAMMPS's time-dependent fixes (run ... start/stop)
         self._gate = None
@@ -235,6 +244,8 @@ class Engine:
         """
         self._views.clear()
         self._state.clear()
+        if "f_" in line or "$" in line:
+            self._note_references(line)
         self._commanding += 1
         try:
             self._lmp.command(line)
@@ -260,6 +271,38 @@ class Engine:
             self._plugin_walls.append(wall.group(1))
         elif unfix and unfix.group(1) in self._plugin_walls:
             self._plugin_walls.remove(unfix.group(1))
+
+    def _note_references(self, line: str) -> None:
+        """Keep what ``line`` could name of a fix's global values (see :meth:`fix_reference_possible`)."""
+        self._fix_names.update(_FIX_NAME.findall(line))
+        if "$" in line and _ASSEMBLED.search(line):
+            self._assembled_names = True
+
+    def fix_reference_possible(self, fix_ids) -> bool:
+        """Whether any LAMMPS command given so far may read a global value of one of ``fix_ids``
+        (f_ID, f_ID[n]) when LAMMPS evaluates it: a thermo keyword, a variable, fix print or
+        ave/time, now or later (LAMMPS evaluates variables when used). Conservative: an ``f_NAME``
+        with NAME a prefix of an ID (``f_${id}``: NAME empty; ``variable a string f_he``), or any
+        command that may assemble a name from substituted pieces (``f${x}``, ``${a}heat``,
+        ``${a}${b}``), counts as a possible reference.
+
+        Parameters
+        ----------
+        fix_ids : iterable of str
+            LAMMPS fix IDs.
+
+        Returns
+        -------
+        bool
+        """
+        # the sets only grow: their sizes tell whether the answer can have changed
+        key = (tuple(fix_ids), len(self._fix_names), self._assembled_names)
+        if self._reference_answer is not None and self._reference_answer[0] == key:
+            return self._reference_answer[1]
+        possible = self._assembled_names or any(fix_id.startswith(name) for fix_id in key[0]
+                                                for name in self._fix_names)
+        self._reference_answer = (key, possible)
+        return possible
 
     def _settle_unrestored_pair_settings(self) -> None:
         """Give pair granular a defined global cutoff after ``read_restart``.

@@ -44,6 +44,8 @@ class LammpsView:
     ``last_graph``, ``last_window``, ``last_row``, ``context()`` and ``hook()``): a run's start as
     LAMMPS's outputs see it, the output gate and replay, new atoms, the global outputs."""
 
+    globals_pending = False   # the global outputs' publication deferred (publish)
+
     def start_run(self, gate, setup: bool = True) -> None:
         """LAMMPS's set-up (as lmp's `run`), the fixes' setup/begin_run hooks, the global
         outputs, the first thermo line; then the gated fixes are kept out of the passes.
@@ -231,15 +233,24 @@ class LammpsView:
         for fx in self.fixes:
             fx.new_atoms(ctx, fresh)
 
-    def publish(self, ctx) -> None:
+    def publish(self, ctx, force: bool = False) -> None:
         """The fixes' global outputs (and the stagger's) into their LAMMPS fixes: f_ID[n].
-        Collective.
+        Collective. Deferred while no LAMMPS command given so far can read them
+        (Engine.fix_reference_possible): :meth:`finish_publishing` writes them at the run's end.
 
         Parameters
         ----------
         ctx : coupler.api.Context
             The accepted state's context.
+        force : bool
+            Write them now in any case.
         """
+        if not force and not self.engine.fix_reference_possible(self.globals):
+            # no command so far can read them: LAMMPS never evaluates f_ID during this run, so
+            # they are published once, at its end (finish_publishing), from the same state
+            self.globals_pending = True
+            return
+        self.globals_pending = False
         nan = float("nan")
         for fx in self.fixes:
             if not fx.global_vector:
@@ -257,6 +268,17 @@ class LammpsView:
             self.globals[STAGGER_ID].set([_defined(v if v is not None else nan) for v in (
                 k, window, self.coupling_steps, self.rejections, errors.get("r", nan), row.get("contacts"),
                 row.get("volume_fraction"), row.get("solid_fraction"))])
+
+    def finish_publishing(self) -> None:
+        """The global outputs of the last accepted state, if their publication was deferred
+        (:meth:`publish`): at a coupled run's end, so that any later command reads them.
+        Collective."""
+        if not self.globals_pending:
+            return
+        window, k, _ = self.last_window
+        ctx = self.context(window, k)
+        ctx.graph = self.last_graph
+        self.publish(ctx, force=True)
 
     def global_names(self, fix_id: str):
         """The declared global outputs of a LAMMPS fix ID the coupler created (None: not one).

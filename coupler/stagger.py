@@ -85,8 +85,7 @@ class Stagger(LammpsView):
         self.dt: float | None = None
         self.current_ready = False
         self.window_start_time = 0.0
-        self.started = False
-        self.need_pre = True
+        self.started, self.need_pre = False, True
         self.last_graph = None
         self.force_fixes: list = []
         self.outputs = AcceptedStateOutput(runner.engine)
@@ -292,6 +291,7 @@ class Stagger(LammpsView):
                     self.loop.window(window, user_dt, controller)
                     self.runner.progress_meter.advance(eng.step - before)
                     self.runner.check_interrupt()
+                self.finish_publishing()
                 if self.thermo.last_step != eng.step:
                     self.thermo.line(eng.step, self.thermo_values())
                 self.thermo.finish(time.perf_counter() - wall, self.comm.Get_size(), eng.step - first_step,
