@@ -14,6 +14,7 @@ from __future__ import annotations
 import ctypes
 import itertools
 import re
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +23,7 @@ import numpy as np
 # with RTLD_GLOBAL so that liblammps resolves against it (docs/design.md sec. 3).
 from mpi4py import MPI  # noqa: E402  (order matters)
 from coupler.errors import LammpsError  # noqa: E402
+from coupler.thermo_format import thermo_keyword  # noqa: E402
 import lammps as _lammps  # noqa: E402
 from lammps import (  # noqa: E402
     LMP_STYLE_ATOM,
@@ -56,30 +58,8 @@ _FIX_NAME = re.compile(r"(?<![A-Za-z0-9_])f_([A-Za-z0-9_]*)")
 _ASSEMBLED = re.compile(r"(?<![A-Za-z0-9_])f_?\$|[})][A-Za-z0-9_$]|\$[A-Za-z0-9_][A-Za-z0-9_$]")
 
 
-# LAMMPS's thermo header names whose keyword is not the name in lower case (src/thermo.cpp)
-_THERMO_HEADERS = {"PotEng": "pe", "KinEng": "ke", "TotEng": "etotal", "Volume": "vol", "T/CPU": "tpcpu",
-                   "S/CPU": "spcpu", "CPULeft": "cpuremain", "TimeoutLeft": "timeremain", "E_impro": "eimp"}
-
 # thermo keywords LAMMPS evaluates only inside a run (timings)
 _THERMO_RUN_ONLY = ("Elapsed", "Elaplong", "CPU", "T/CPU", "S/CPU", "CPULeft")
-
-
-def thermo_keyword(header: str) -> str:
-    """The thermo keyword of a LAMMPS thermo header (PotEng -> pe, E_pair -> epair, Temp -> temp).
-
-    Parameters
-    ----------
-    header : str
-
-    Returns
-    -------
-    str
-    """
-    if header in _THERMO_HEADERS:
-        return _THERMO_HEADERS[header]
-    if header.startswith("E_"):
-        return "e" + header[2:].lower()
-    return header.lower()
 
 
 def _clean_lammps_message(text: str) -> str:
@@ -1095,6 +1075,7 @@ class FieldComm:
         self._halo.restype = ctypes.c_int
         self._halo.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_long]
         self._contact_capacity = 0   # the arrays of the next find: the last count and a margin
+        self._contact_buffers: dict[str, np.ndarray] = {}   # contacts' arrays, reused when free (_free_buffer)
         # the last topology's index arrays (read-only) and its number (see contacts())
         self._pairs, self.topology = None, None
         self._pcg = lib.sinter_pcg_preconditioned
@@ -1209,8 +1190,8 @@ class FieldComm:
         """
         while True:   # the plugin writes into these arrays; too small: it counts, and again
             capacity = self._contact_capacity
-            i, j = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
-            d, a, area = np.empty(capacity), np.empty(capacity), np.empty(capacity)
+            i, j = (self._free_buffer(name, capacity, np.int64) for name in ("i", "j"))
+            d, a, area = (self._free_buffer(name, capacity, np.float64) for name in ("d", "a", "area"))
             n = self._fill(self._handle, self._id, capacity, i.ctypes.data, j.ctypes.data, d.ctypes.data,
                            a.ctypes.data, area.ctypes.data)
             if n < 0:
@@ -1230,6 +1211,21 @@ class FieldComm:
             i.flags.writeable = j.flags.writeable = False   # shared by the graphs of this topology
             self._pairs, self.topology = (i, j), next(_TOPOLOGIES)
         return (*self._pairs, d[:n], a[:n], area[:n])
+
+    def _free_buffer(self, name: str, capacity: int, dtype) -> np.ndarray:
+        """The kept array ``name`` of :meth:`contacts` if nothing else holds it, else a new one
+        (kept from now on). A graph of an earlier call that is still alive holds views of its
+        arrays (a view holds its base: the reference count shows it), so its values are never
+        overwritten; the arrays of a released graph are written again instead of fresh pages
+        (at 1e4: ~470 minor page faults, ~0.5 ms per call)."""
+        import sys
+
+        kept = self._contact_buffers.get(name)
+        # referenced by the dict, ``kept`` and getrefcount's argument only: free
+        if kept is not None and len(kept) == capacity and kept.dtype == dtype and sys.getrefcount(kept) <= 3:
+            return kept
+        kept = self._contact_buffers[name] = np.empty(capacity, dtype=dtype)
+        return kept
 
     def topology_of(self, i) -> int | None:
         """The topology number of a graph whose pairs' first ends are ``i``: a key for what
