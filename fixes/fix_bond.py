@@ -220,9 +220,9 @@ class BondFix(SinterFix):
         member = in_group(self.members, ti) & in_group(self.members, tj)
         sel, ti, tj = sel[member], ti[member], tj[member]
         keys = self._keys(ti, tj)
-        # the candidates in key order (each pair once on a rank): the binary searches then walk
+        # the candidates in key order: the binary searches then walk
         # the bond list forwards (~3x faster); the bonds formed are np.unique's sorted keys anyway
-        by_key = np.argsort(keys)
+        by_key = np.argsort(keys, kind="stable")   # (stable: a duplicate pair keeps its first values)
         sel, keys = sel[by_key], keys[by_key]
         bonded = self._bonded_keys()   # sorted: a binary search per candidate (np.isin sorts both, every window)
         at = np.minimum(np.searchsorted(bonded, keys), len(bonded) - 1)
