@@ -85,8 +85,7 @@ class Stagger(LammpsView):
         self.dt: float | None = None
         self.current_ready = False
         self.window_start_time = 0.0
-        self.started = False
-        self.need_pre = True
+        self.started, self.need_pre = False, True
         self.last_graph = None
         self.force_fixes: list = []
         self.outputs = AcceptedStateOutput(runner.engine)
@@ -274,10 +273,10 @@ class Stagger(LammpsView):
         # under lmp (run N start/stop): the set-ups and thermo use the span too (coupler/engine.py)
         eng.run_bounds = self.run_span
         show = self.comm.Get_rank() == 0 and not self.runner.quiet
-        self.thermo = ThermoOutput(self.runner.thermo_every, self.runner.log_file, show, self.comm.Get_rank() == 0)
-        # LAMMPS's output of the run's set-up goes to the log as lmp's does (its thermo block
-        # aside, ThermoOutput.setup_text); of the stagger's passes: off the terminal, into
-        # log.windows.lammps with --log-windows, else nowhere
+        self.thermo = ThermoOutput(self.runner.thermo_every, self.runner.log_file, show, self.comm.Get_rank() == 0,
+                                   self.runner.thermo_format)
+        # LAMMPS's output of the run's set-up goes to the log as lmp's does (its thermo block aside,
+        # ThermoOutput.setup_text); of the passes: off the terminal, into log.windows.lammps with --log-windows
         eng.command(f"log {SETUP_LOG}")
         wall = time.perf_counter()
         try:
@@ -292,6 +291,7 @@ class Stagger(LammpsView):
                     self.loop.window(window, user_dt, controller)
                     self.runner.progress_meter.advance(eng.step - before)
                     self.runner.check_interrupt()
+                self.finish_publishing()
                 if self.thermo.last_step != eng.step:
                     self.thermo.line(eng.step, self.thermo_values())
                 self.thermo.finish(time.perf_counter() - wall, self.comm.Get_size(), eng.step - first_step,
