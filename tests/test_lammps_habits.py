@@ -177,6 +177,7 @@ def kirchhoff(tmp_path_factory):
     root = tmp_path_factory.mktemp("globals")
     text = (REPO / "tests" / "inputs" / "in.coupled_smoke").read_text()
     text = "\n".join(("fix current all sinter/electric model kirchhoff anode bottom cathode top current 2.0 sigma 1.0e6"
+                      " rtol 1e-12"   # Ohm and Joule are checked to 1e-9 (not auto's 5e-8)
                       if line.startswith("fix             current") else line)
                      for line in text.splitlines() if not line.startswith("run"))
     (root / "in.kirchhoff").write_text(text + GLOBALS_SCENE)
@@ -188,7 +189,7 @@ def kirchhoff(tmp_path_factory):
 def test_global_outputs_obey_ohm_and_joule(kirchhoff):
     """f_current: the supply's 2 A; V = I R (f_current[2] = 2 f_current[3]); the network's Joule
     power (f_current[4]) is I^2 R (Tellegen: every contact's I^2/g summed, absorption 1) and the
-    sum of the per-atom d_joule (compute reduce). 1e-9: the CG solve's relative tolerance."""
+    sum of the per-atom d_joule (compute reduce). 1e-9: far above the CG's rtol (1e-12 here)."""
     rows = np.array(_numbers(kirchhoff / "volts.txt"))
     assert [r[0] for r in rows] == [0, 5, 10]
     step, power, joule_sum, voltage, resistance, theta_mean, iterations = rows.T

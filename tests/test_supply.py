@@ -21,7 +21,7 @@ RADIUS, STRAIN, SIGMA, NX, NZ = 1e-3, 0.01, 1e6, 3, 5
 CONTACT_RADIUS = RADIUS * math.sqrt(2 * STRAIN - STRAIN ** 2)     # pair and wall: the same a
 # nz - 1 pair contacts and two electrode contacts per column, nx^2 columns in parallel
 RESISTANCE = (NZ + 1) / (2 * SIGMA * CONTACT_RADIUS) / NX ** 2
-SOLVER = 1e-9
+SOLVER = 1e-9   # the scenes' CG runs at rtol 1e-12 (tests/scenes/in.supply_column, in.tooling_column)
 
 
 def run(tmp_path, supply: str, capsys=None, **variables):
