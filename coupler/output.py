@@ -1,12 +1,11 @@
-"""Run-folder outputs: summary.json (atomic), coupling.csv (one row per accepted window), the
-dumps and fix print of accepted states, and LAMMPS's thermo output of accepted states.
+"""Run-folder outputs: summary.json (atomic), the dumps and fix print of accepted states, and
+LAMMPS's thermo output of accepted states (coupling.csv: coupler/coupling_csv.py).
 
 Only rank 0 writes. summary.json is written to a temporary name and renamed, so a reader
 (or a run killed mid-write) never sees half a file.
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -49,70 +48,6 @@ def _jsonable(value):
     if isinstance(value, Path):
         return str(value)
     raise TypeError(f"not JSON serialisable: {type(value)}")
-
-
-class CouplingLog:
-    """coupling.csv: rows flushed as they come, so a stopped run keeps every accepted window.
-
-    Parameters
-    ----------
-    path : Path
-        The file (replaced).
-    columns : sequence of str
-        The header: the coupler's columns and those the fixes declare
-        (coupler.stagger.coupling_columns). A row with any other column is an error, never
-        silently dropped.
-    enabled : bool
-        Whether this rank writes (rank 0).
-    resume_step : int, optional
-        A run resumed from a checkpoint at that step keeps the rows up to it (rows written
-        after it, before the run stopped, are dropped) and appends.
-    """
-
-    def __init__(self, path: Path, columns, enabled: bool, resume_step: int | None = None):
-        self.enabled = enabled
-        self.columns = tuple(columns)
-        self.rows = 0
-        self._file = None
-        if enabled:
-            kept = []
-            if resume_step is not None and Path(path).exists():
-                with open(path, newline="") as old:
-                    kept = [row for row in csv.DictReader(old) if row.get("step") and int(row["step"]) <= resume_step]
-            self._file = open(path, "w", newline="")
-            self._writer = csv.DictWriter(self._file, fieldnames=self.columns, extrasaction="raise")
-            self._writer.writeheader()
-            self._writer.writerows(kept)
-            self._file.flush()
-
-    def write(self, row: dict) -> None:
-        """Append one row (missing columns are empty).
-
-        Parameters
-        ----------
-        row : dict
-            Column name -> value; None and NaN are written as empty cells.
-
-        Raises
-        ------
-        KeyError
-            A column no fix declared: a fix's ``values`` and ``columns`` disagree.
-        """
-        unknown = [name for name in row if name not in self.columns]
-        if unknown:
-            raise KeyError(f"coupling.csv: column(s) {', '.join(unknown)} not declared by any fix "
-                           "(add them to the fix's `columns`)")
-        if not self.enabled:
-            return
-        clean = {k: ("" if v is None or (isinstance(v, float) and math.isnan(v)) else v) for k, v in row.items()}
-        self._writer.writerow(clean)
-        self._file.flush()
-        self.rows += 1
-
-    def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
 
 
 class AcceptedStateOutput:

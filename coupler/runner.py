@@ -30,7 +30,8 @@ from coupler.restart import DEFAULT_CHECKPOINT
 from coupler.run_folder import claim_run_folder
 from coupler.signals import SignalWatch
 from coupler.interpreter import Interpreter
-from coupler.output import CouplingLog, write_json_atomic
+from coupler.coupling_csv import CouplingLog, coupling_units
+from coupler.output import write_json_atomic
 from coupler.thermo_format import ThermoFormat
 from coupler.readahead import ReadAhead, Scene
 
@@ -310,9 +311,10 @@ class Runner(ReadAhead, Interpreter):
         if self.scene.coupled:
             from coupler.stagger import Stagger, coupling_columns
 
-            columns = coupling_columns([cls for cls, _ in self.scene.declared])
-            self.coupling_log = CouplingLog(Path("coupling.csv"), columns, enabled=self.rank == 0,
-                                            resume_step=self.replay.meta["step"] if self.replay else None)
+            classes = [cls for cls, _ in self.scene.declared]
+            self.coupling_log = CouplingLog(Path("coupling.csv"), coupling_columns(classes), enabled=self.rank == 0,
+                                            resume_step=self.replay.meta["step"] if self.replay else None,
+                                            units=coupling_units(classes + list(self.scene.fixes), self.scene.units))
             self.stagger = Stagger(self)
             if self.replay:
                 self.stagger.outputs.resume_at(self.replay.meta["step"])

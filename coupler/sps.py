@@ -25,12 +25,13 @@ the die volume there. It conserves mass: a neck's centre approach moves material
 """
 from __future__ import annotations
 
-import csv
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from coupler.coupling_csv import read_coupling_rows
 
 ONSET_RISE = 0.005
 
@@ -55,7 +56,7 @@ def densification(run_dir: Path) -> dict:
     from coupler import plots
 
     run_dir = Path(run_dir)
-    rows = list(csv.DictReader(open(run_dir / "coupling.csv")))
+    rows = read_coupling_rows(run_dir / "coupling.csv")
     time = np.array([float(r["time"]) for r in rows])
     temperature = np.array([float(r["neck_temperature"] or "nan") for r in rows])
     density = np.array([float(r["volume_fraction"] or "nan") for r in rows])

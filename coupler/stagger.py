@@ -27,6 +27,7 @@ from coupler.errors import NumericalFailure
 from coupler.graph import build_graph
 from coupler.lammps_view import SETUP_LOG, STAGGER_GLOBALS, STAGGER_ID, LammpsView
 from coupler.measure import volume_fraction
+from coupler.coupling_csv import coupling_units
 from coupler.output import AcceptedStateOutput, ThermoOutput
 from coupler.terminal import silenced_stdout
 from fixes.registry import stage_order
@@ -510,11 +511,9 @@ class Stagger(LammpsView):
         # what `sinter post` analyses: the fixes' declared post-processing fields that exist
         if getattr(self, "last_fractions", None) is not None:
             summary["volume_fraction_end"], summary["solid_fraction_end"] = self.last_fractions
-        from coupler.units import STYLES, label, relabel
+        from coupler.units import STYLES, relabel
 
         style = summary.get("units") if summary.get("units") in STYLES else "si"
-        summary["coupling_units"] = {"time": label("time", style), "dt": label("time", style),
-                                     **{c.name: relabel(c.unit, style) for fx in self.fixes for c in fx.columns
-                                        if c.unit}}
+        summary["coupling_units"] = coupling_units(self.fixes, style)   # as coupling.csv's header writes them
         summary["post_fields"] = {pf.field: {"unit": relabel(pf.unit, style), "description": pf.description}
                                   for fx in self.fixes for pf in fx.post_fields if pf.field in self.engine.fields}

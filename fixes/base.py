@@ -334,6 +334,17 @@ class SinterFix:
         """
         return not self.has(api.AFTER_MECHANICS)
 
+    def column_units(self) -> dict[str, str]:
+        """The SI unit of each of its coupling.csv columns, as declared (``Column.unit``); a fix
+        whose units depend on its parameters (the current's model) overrides it.
+
+        Returns
+        -------
+        dict of str to str
+            Column name -> unit text ("" for none).
+        """
+        return {c.name: c.unit for c in self.columns}
+
     def values(self, ctx) -> dict:
         """Values of this fix's declared ``columns`` for the accepted window just finished.
 

@@ -526,6 +526,10 @@ class ElectricFix(SinterFix):
         self.applied = state.get("applied")   # absent in states written before the distributed solve
 
     # ---- output ----------------------------------------------------------------------------
+    def column_units(self) -> dict[str, str]:
+        # model kirchhoff's d_current is a particle's current (A), zohdi's a current density
+        return {"current_mean": "A" if self.model == "kirchhoff" else "A/m^2"}
+
     def values(self, ctx) -> dict:
         eng = ctx.engine
         total = global_sum(eng.comm, eng.field("current").sum())

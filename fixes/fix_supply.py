@@ -219,6 +219,7 @@ class SupplyFix(SinterFix):
                 raise self.error(f"sensor wall {wall} is not a wall fix with 'contacts' of this script")
 
     def _check_electric(self, electric) -> None:
+        self.electric_model = electric.model   # model zohdi's "current" is J* (A/m^2)
         if electric.model == "zohdi" and (self.mode == "voltage" or math.isfinite(self.max_voltage)):
             raise self.error("model zohdi prescribes J* at the electrodes: use 'current' (A/m^2), no voltage")
         if electric.model == "zohdi" and self.tooling is not None:
@@ -431,6 +432,12 @@ class SupplyFix(SinterFix):
         return self.pulse_train.to_next_edge(ctx.engine.time) if self.pulse_train else math.inf
 
     # ---- output and restart ----------------------------------------------------------------
+    def column_units(self) -> dict[str, str]:
+        units = super().column_units()
+        if getattr(self, "electric_model", None) == "zohdi":
+            units["supply_current"] = "A/m^2"
+        return units
+
     def values(self, ctx) -> dict:
         ef = self.electric_fix
         current, voltage, power = electrical_state(self.mode, self.command, self._resistance())

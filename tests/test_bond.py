@@ -8,7 +8,6 @@ K_b eps^p A0 = F_pull: eps = (F_pull / (K_b A0))^(1/p), a closed form.
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -20,6 +19,7 @@ import numpy as np
 import pytest
 
 from conftest import run_script_in_process
+from coupler.coupling_csv import read_coupling_rows
 
 R = 0.075
 K_CONTACT = 1e7
@@ -145,8 +145,7 @@ def test_bond_ruptures_beyond_the_set_strain(tmp_path):
     assert status == 0, summary["exit"]
     assert (summary["bonds"], summary["bonds_formed"], summary["bonds_ruptured"]) == (0, 1, 1)
     assert strains(tmp_path / "out")[0] > 5 * RUPTURE
-    with open(tmp_path / "out" / "coupling.csv") as handle:
-        bonds = [int(row["bonds"]) for row in csv.DictReader(handle)]
+    bonds = [int(row["bonds"]) for row in read_coupling_rows(tmp_path / "out" / "coupling.csv")]
     assert bonds[0] == 1 and bonds[-1] == 0 and sorted(bonds, reverse=True) == bonds
 
 

@@ -54,3 +54,28 @@ def test_license_is_gpl2_or_later_and_named_in_pyproject():
     assert 'license = "GPL-2.0-or-later"' in (REPO / "pyproject.toml").read_text()
 
 
+
+
+def test_coupling_csv_tables_are_the_declarations():
+    """docs/coupling_csv.md lists every coupling.csv column with its SI unit as the code
+    declares it: the coupler's own (coupler/stagger.py CORE_COLUMNS, the error and measure
+    columns) and every fix's ``columns`` (name and ``unit``), in order."""
+    from coupler.coupling_csv import coupling_units
+    from coupler.stagger import CORE_COLUMNS
+    from fixes.registry import styles
+
+    text = (REPO / "docs" / "coupling_csv.md").read_text()
+
+    def table(title):
+        section = text[text.index(f"**{title}**"):]
+        end = section.find("\n\n", section.index("|"))
+        section = section[:end] if end > 0 else section
+        return re.findall(r"^\| `([^`]+)` \| (\S+) \|", section, re.M)
+
+    core = [(name, coupling_units([], "si").get(name) or "-") for name in CORE_COLUMNS]
+    assert table("the coupler") == core + [("err_NAME", "-"), ("contacts", "-"), ("volume_fraction", "-"),
+                                           ("solid_fraction", "-")]
+    documented = [s for s, c in sorted(styles().items()) if c.columns]
+    assert sorted(re.findall(r"^\*\*fix sinter/(\S+)\*\*", text, re.M)) == documented
+    for style in documented:
+        assert table(f"fix sinter/{style}") == [(c.name, c.unit or "-") for c in styles()[style].columns], style

@@ -11,7 +11,6 @@ equal electrodes). Impossible combinations of effects stop before step 0 with
 """
 from __future__ import annotations
 
-import csv
 import json
 import pathlib
 import re
@@ -21,6 +20,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from conftest import run_sinter
+from coupler.coupling_csv import read_coupling_rows
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 INPUTS = REPO / "lammps_inputs"
@@ -182,7 +182,7 @@ def test_uniform_temperature_without_source_skips_conduction_and_says_so(scene):
 
 def test_conduction_is_skipped_while_nothing_can_change(scene):
     _, out, summary = scene("conduction")
-    rows = list(csv.DictReader((out / "coupling.csv").open()))
+    rows = read_coupling_rows(out / "coupling.csv")
     heated = [r for r in rows if float(r["theta_max"]) > INITIAL_TEMPERATURE]
     # the pour and most of the platen's descent: uniform 300 K, no source -> no thermal solve
     assert len(heated) < len(rows)
@@ -191,7 +191,7 @@ def test_conduction_is_skipped_while_nothing_can_change(scene):
 
 def test_open_circuit_means_no_current_solve(scene):
     _, out, summary = scene("joule")
-    rows = list(csv.DictReader((out / "coupling.csv").open()))
+    rows = read_coupling_rows(out / "coupling.csv")
     closed = sum(float(r["current_mean"]) > 0.0 for r in rows)
     assert summary["current_solves"] <= closed + 1
 

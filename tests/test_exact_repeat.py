@@ -16,7 +16,6 @@ which the factors do change (particles heated by the 1000 K electrodes) run ever
 """
 from __future__ import annotations
 
-import csv
 import json
 import os
 import subprocess
@@ -25,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from coupler.coupling_csv import read_coupling_rows
 
 DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "lammps_inputs" / "in.zohdi2014"
 REDUCED = ("-var", "N", "60", "-var", "box_half_width", "0.3", "-var", "pour_time", "0.3", "-var", "hold_time",
@@ -59,8 +59,8 @@ def runs(tmp_path_factory):
 
 def test_inferred_iterations_change_nothing(runs):
     yes, no = runs
-    rows_yes = list(csv.DictReader((yes / "coupling.csv").open()))
-    rows_no = list(csv.DictReader((no / "coupling.csv").open()))
+    rows_yes = read_coupling_rows(yes / "coupling.csv")
+    rows_no = read_coupling_rows(no / "coupling.csv")
     s_yes = json.loads((yes / "summary.json").read_text())
     s_no = json.loads((no / "summary.json").read_text())
     assert s_yes["stagger"]["exact_repeat"] is True and s_no["stagger"]["exact_repeat"] is False

@@ -21,7 +21,6 @@ Measured numbers of each case (min dt, rejections, iterations, extremes) are pri
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 import pathlib
@@ -32,6 +31,7 @@ import numpy as np
 import pytest
 
 from conftest import MPIRUN, run_sinter, subprocess_env
+from coupler.coupling_csv import read_coupling_rows
 
 HARD = pathlib.Path(__file__).resolve().parent / "hard_cases"
 PRESS = HARD / "press.in"
@@ -76,9 +76,8 @@ class Run:
         path = out / "coupling.csv"
         self.rows = []
         if path.exists():
-            with path.open() as handle:
-                self.rows = [{k: (float(v) if v != "" else math.nan) for k, v in row.items()}
-                             for row in csv.DictReader(handle)]
+            self.rows = [{k: (float(v) if v != "" else math.nan) for k, v in row.items()}
+                         for row in read_coupling_rows(path)]
 
     def column(self, name) -> np.ndarray:
         """A coupling.csv column; NaN for a column the run's fixes do not declare (an absent

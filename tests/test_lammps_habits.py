@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO, granular_lines, run_lmp, run_sinter
+from coupler.coupling_csv import read_coupling_rows
 
 # observers of the trajectory: every time-dependent fix issue 18 names, and compute msd
 OBSERVERS = [
@@ -203,11 +204,11 @@ def test_global_outputs_match_coupling_csv(kirchhoff):
     """f_heat[1] (mean temperature), f_stagger[1] (iterations) and f_stagger[6] (contacts) in
     LAMMPS's thermo are the
     values coupling.csv holds for the same accepted state; the heat delivered (f_heat[4]) grows
-    by the Joule power over each window (trapezoidal rule, eq 36)."""
-    import csv
-
-    with open(kirchhoff / "coupling.csv") as handle:
-        csv_rows = {int(r["step"]): r for r in csv.DictReader(handle)}
+    by the Joule power over each window (trapezoidal rule, eq 36). The header says model
+    kirchhoff's mean current is a current (A), not zohdi's density."""
+    header_cells = (kirchhoff / "coupling.csv").read_text().splitlines()[0].split(",")
+    assert {"time [s]", "current_mean [A]", "theta_mean [K]", "iterations"} <= set(header_cells)
+    csv_rows = {int(r["step"]): r for r in read_coupling_rows(kirchhoff / "coupling.csv")}
     (header, rows), = _thermo_rows(kirchhoff / "log.lammps")
     col = {name: k for k, name in enumerate(header)}
     for row in rows[1:]:

@@ -12,6 +12,7 @@ import pytest
 
 from conftest import granular_lines, run_lmp
 from coupler.coupling.controller import WindowController
+from coupler.coupling_csv import read_coupling_table
 
 THERMAL = "fix heat all sinter/thermal temperature 300 capacity 800 conductivity 20"
 TIMESTEP = 1.0526e-4   # not a divisor of the window: the old code made it 1e-4
@@ -71,7 +72,7 @@ def test_coupled_output_steps_and_time_equal_lmp(tmp_path):
     assert summary["lammps_steps"] == 90
     # the coupling windows: whole steps of the timestep (4 = floor(5e-4 / 1.0526e-4)), cut short
     # to land on the outputs' steps
-    table = np.genfromtxt(tmp_path / "out" / "coupling.csv", delimiter=",", names=True)
+    table = read_coupling_table(tmp_path / "out" / "coupling.csv")
     np.testing.assert_allclose(table["dt"] / TIMESTEP, np.round(table["dt"] / TIMESTEP), rtol=1e-9)
     assert np.max(np.round(table["dt"] / TIMESTEP)) == 4
     assert set(lmp_printed[:, 0].astype(int)) <= set(table["step"].astype(int)) | {0}

@@ -13,7 +13,6 @@
 """
 from __future__ import annotations
 
-import csv
 import json
 
 import numpy as np
@@ -22,6 +21,7 @@ import pytest
 from conftest import REPO
 from coupler.coupling.predictor import Predictor, lagrange_weights
 from test_toy_fix import run_toy
+from coupler.coupling_csv import read_coupling_rows
 
 # a time origin far from zero and unequal windows: the weights must not lose digits to either
 T0 = 12.5
@@ -117,7 +117,7 @@ def test_toy_windows_follow_the_closed_form_of_the_predicted_iteration(tmp_path,
     out = tmp_path / name
     done = run_toy(out, ("predictor", name), ("steps", STEPS))
     assert done.returncode == 0, done.stderr
-    rows = list(csv.DictReader(open(out / "coupling.csv")))
+    rows = read_coupling_rows(out / "coupling.csv")
     expected = toy_closed_form(order, round(STEPS * 1e-3 / DT))
     assert len(rows) == len(expected) == 12
     tags = np.arange(1, 31)
@@ -150,7 +150,7 @@ def test_default_scene_with_predictor_resumes_bitwise_and_accepts_single_passes(
     assert Runner(script, straight, SMALL, quiet=True, checkpoint_every=0.4).execute() == 0, capsys.readouterr().err
     meta = json.loads(np.load(straight / "checkpoint.restart.sinter")["__meta__"].tobytes())
     assert meta["position"]["in_run"] and len(meta["predictor"]["times"]) >= 3   # history saved mid-run
-    rows = list(csv.DictReader(open(straight / "coupling.csv")))
+    rows = read_coupling_rows(straight / "coupling.csv")
     single = [r for r in rows if int(r["iterations"]) == 1]
     after = [r for r in single if float(r["time"]) > meta["time"]]
     assert len(single) >= 10 and after   # the predictor is used, also after the checkpoint
@@ -198,7 +198,7 @@ def test_early_reject_leaves_a_converging_run_unchanged(tmp_path):
         done = run_toy(out, ("q", 0.5), ("steps", 10), ("early", flag))
         assert done.returncode == 0, done.stderr
         csvs.append((out / "coupling.csv").read_text())
-        rows = list(csv.DictReader(open(out / "coupling.csv")))
+        rows = read_coupling_rows(out / "coupling.csv")
         assert [int(r["iterations"]) for r in rows] == [10, 10]
     assert csvs[0] == csvs[1]
 
@@ -249,7 +249,7 @@ def test_predictor_gives_the_same_answer_on_two_ranks(tmp_path):
     assert s1["stagger"]["predictor"] == "cubic" and s2["ranks"] == 2
     for key in ("coupling_steps", "iterations", "rejections", "bonds"):
         assert s1[key] == s2[key], key
-    rows = [list(csv.DictReader(open(tmp_path / d / "coupling.csv"))) for d in ("1", "2")]
+    rows = [read_coupling_rows(tmp_path / d / "coupling.csv") for d in ("1", "2")]
     assert [r["iterations"] for r in rows[0]] == [r["iterations"] for r in rows[1]]
     assert sum(r["iterations"] == "1" for r in rows[0]) >= 50   # the predictor's K = 1 acceptance is exercised
     for column in ("volume_fraction", "theta_mean", "theta_max"):

@@ -14,13 +14,13 @@ collapse, so a count would weigh the same disturbance more when the windows are 
 """
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
 import pytest
 
 from fixes.press import PressController
+from coupler.coupling_csv import read_coupling_rows
 
 SCENE = Path(__file__).parent / "scenes" / "in.press_paper"
 BAND = 0.05          # the issue's settling band and overshoot bound
@@ -35,7 +35,7 @@ def run_scene(tmp_path, **variables):
     status = Runner(SCENE, out, quiet=True, variables=[[name, str(value)] for name, value in variables.items()]
                     ).execute()
     assert status == 0
-    return list(csv.DictReader(open(out / "coupling.csv")))
+    return read_coupling_rows(out / "coupling.csv")
 
 
 def force_history(rows):

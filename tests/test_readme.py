@@ -1,10 +1,10 @@
 """The README's canonical example is a real script: it must run as printed."""
-import csv
 import json
 import re
 import subprocess
 import sys
 from pathlib import Path
+from coupler.coupling_csv import read_coupling_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -21,7 +21,7 @@ def test_readme_example_runs(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["exit"] == "ok"
     assert summary["effects"] == ["current", "joule_heating", "conduction"]
-    rows = list(csv.DictReader(open(out / "coupling.csv")))
+    rows = read_coupling_rows(out / "coupling.csv")
     assert len(rows) > 100
     # what the example's comment promises: no current on the pour, current once the platen closes
     # the circuit (eq 42 between equal electrodes: J* on the touching cluster)

@@ -6,7 +6,6 @@ by the tests (bad-input cases, so the failing line number is known).
 """
 from __future__ import annotations
 
-import csv
 import json
 import pathlib
 import re
@@ -18,6 +17,7 @@ from conftest import INPUTS, granular_lines, read_dump, run_lmp, run_sinter, wri
 
 from coupler.stagger import coupling_columns
 from fixes.registry import styles
+from coupler.coupling_csv import read_coupling_rows
 
 # issue 2's list of summary.json keys
 SUMMARY_KEYS = {"script", "effects", "ranks", "wall_seconds", "lammps_steps", "coupling_steps",
@@ -217,8 +217,7 @@ def test_coupled_electric_thermal_smoke(tmp_path):
     assert result["exit"] == "ok"
     assert result["effects"] == ["current", "joule_heating", "conduction"]
     assert result["coupling_steps"] >= 1 and result["lammps_steps"] == 20
-    with open(tmp_path / "out" / "coupling.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_coupling_rows(tmp_path / "out" / "coupling.csv")
     # the header is the coupler's columns and those the two fixes of the script declare
     assert list(rows[0]) == coupling_columns([styles()["electric"], styles()["thermal"]])
     assert len(rows) == result["coupling_steps"]

@@ -8,7 +8,6 @@ what that 5% absorbs. The Arrhenius ratio is a property of the law's arithmetic:
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 import pathlib
@@ -20,6 +19,7 @@ import pytest
 from conftest import REPO, run_sinter
 from fixes.materials import UNITS, MaterialError, available, load
 from fixes.sintering import GAS_CONSTANT, NeckLaw
+from coupler.coupling_csv import read_coupling_rows
 
 SCENE = REPO / "tests" / "scenes" / "in.neck_pair"
 
@@ -30,7 +30,7 @@ def run_pair(tmp_path, **variables):
     out = tmp_path / "out"
     runner = Runner(SCENE, out, [[k, str(v)] for k, v in variables.items()], quiet=True)
     assert runner.execute() == 0
-    rows = list(csv.DictReader(open(out / "coupling.csv")))
+    rows = read_coupling_rows(out / "coupling.csv")
     t = np.array([float(r["time"]) for r in rows])
     neck = np.array([float(r["neck_max"]) for r in rows])
     dist = np.loadtxt(out / "dist.txt")
@@ -173,7 +173,7 @@ def test_sps_copper_scene_is_quasi_static_and_densifies_by_its_necks(tmp_path):
     out = tmp_path / "out"
     variables = [["N", "300"], ["t0", "60"], ["rate", "10"], ["T_hold", "1173"], ["t_hold", "150"]]
     assert Runner(REPO / "lammps_inputs" / "in.sps_copper", out, variables, quiet=True).execute() == 0
-    rows = list(csv.DictReader(open(out / "coupling.csv")))
+    rows = read_coupling_rows(out / "coupling.csv")
     t = np.array([float(r["time"]) for r in rows])
     temperature = np.array([float(r["neck_temperature"]) for r in rows])
     programme = np.clip(300.0 + 10.0 * (t - 60.0), 300.0, 1173.0)

@@ -8,7 +8,6 @@ settled overlap is the root of F(delta) = F_applied.
 """
 from __future__ import annotations
 
-import csv
 import math
 import types
 
@@ -17,6 +16,7 @@ import pytest
 from scipy.optimize import brentq
 
 from conftest import run_script_in_process
+from coupler.coupling_csv import read_coupling_rows
 
 R = 0.075                 # m, the paper's radius
 K_CONTACT = 1e7           # N/m^2, the paper's K_p = K_w
@@ -58,8 +58,7 @@ def final_positions(out_dir):
 
 
 def coupling_rows(out_dir):
-    with open(out_dir / "coupling.csv") as handle:
-        return list(csv.DictReader(handle))
+    return read_coupling_rows(out_dir / "coupling.csv")
 
 
 def two_spheres(theta_lower, theta_upper, steps=2000, conductivity=0.0, capacity=100.0, extra=""):

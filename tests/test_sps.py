@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from coupler.coupling_csv import read_coupling_rows
 
 SCENE = Path(__file__).resolve().parents[1] / "lammps_inputs" / "in.sps"
 MAX_CURRENT, MAX_VOLTAGE = 10000.0, 1.0   # in.sps's supply limits
@@ -27,7 +28,7 @@ def test_reduced_cycle_and_its_record(tmp_path):
     assert Runner(SCENE, out, quiet=True, variables=variables).execute() == 0
     summary = json.loads((out / "summary.json").read_text())
     assert [p["name"] for p in summary["phases"]] == ["load", "heat", "hold", "cool", "unload"]
-    rows = list(csv.DictReader(open(out / "coupling.csv")))
+    rows = read_coupling_rows(out / "coupling.csv")
     col = lambda name: np.array([float(r[name]) for r in rows])  # noqa: E731
     assert np.all(np.abs(col("supply_current")) <= MAX_CURRENT * (1 + 1e-12))
     assert np.all(np.abs(col("supply_voltage")) <= MAX_VOLTAGE * (1 + 1e-12))

@@ -5,7 +5,6 @@ feedback), so windows iterate; with K_d = 2 and a tight TOL many windows are rej
 """
 from __future__ import annotations
 
-import csv
 import json
 import os
 import subprocess
@@ -18,6 +17,7 @@ from coupler import stagger as stagger_module
 from coupler.coupling.loop import WindowLoop
 from coupler.coupling.measures import relative_change
 from coupler.runner import Runner
+from coupler.coupling_csv import read_coupling_rows
 
 SCENES = Path(__file__).parent / "scenes"
 SOFT_BED = SCENES / "in.soft_bed"
@@ -36,7 +36,7 @@ def sinter_run(script: Path, out: Path, *variables: str) -> Path:
 
 
 def rows(out: Path) -> list[dict]:
-    return list(csv.DictReader(open(out / "coupling.csv")))
+    return read_coupling_rows(out / "coupling.csv")
 
 
 def summary(out: Path) -> dict:

@@ -6,7 +6,6 @@ and below) sits between the closed form and the run; 1e-12 for pure bookkeeping.
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
@@ -15,6 +14,7 @@ import numpy as np
 import pytest
 
 from fixes.supply import CURRENT_LIMIT, NO_LIMIT, VOLTAGE_LIMIT, Pulse, TemperaturePID, comply
+from coupler.coupling_csv import read_coupling_rows
 
 SCENE = Path(__file__).parent / "scenes" / "in.supply_column"
 RADIUS, STRAIN, SIGMA, NX, NZ = 1e-3, 0.01, 1e6, 3, 5
@@ -31,7 +31,7 @@ def run(tmp_path, supply: str, capsys=None, **variables):
     args = [["supply", supply]] + [[k, str(v)] for k, v in variables.items()]
     status = Runner(SCENE, out, quiet=True, variables=args).execute()
     assert status == 0
-    rows = list(csv.DictReader(open(out / "coupling.csv")))
+    rows = read_coupling_rows(out / "coupling.csv")
     return rows, json.loads((out / "summary.json").read_text())
 
 

@@ -9,7 +9,6 @@ in.supply_column with graphite-like punches in series and a die in parallel
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
@@ -18,6 +17,7 @@ import pytest
 
 from fixes.tooling import Element, parallel_split, solve_circuit
 from test_supply import NX, NZ, RADIUS, RESISTANCE, SOLVER
+from coupler.coupling_csv import read_coupling_rows
 
 SCENE = Path(__file__).parent / "scenes" / "in.tooling_column"
 R_PUNCH = 1e-5 * 0.01 / 1e-4      # rho L / A of each punch (ohm)
@@ -30,7 +30,7 @@ def run(tmp_path, **variables):
     out = tmp_path / "out"
     status = Runner(SCENE, out, quiet=True, variables=[[k, str(v)] for k, v in variables.items()]).execute()
     assert status == 0
-    return list(csv.DictReader(open(out / "coupling.csv"))), json.loads((out / "summary.json").read_text())
+    return read_coupling_rows(out / "coupling.csv"), json.loads((out / "summary.json").read_text())
 
 
 def test_parallel_split_is_the_hand_computation(tmp_path):

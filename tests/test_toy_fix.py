@@ -12,7 +12,6 @@ Aitken fewer than the plain fixed point.
 """
 from __future__ import annotations
 
-import csv
 import json
 import os
 import re
@@ -23,6 +22,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO, subprocess_env
+from coupler.coupling_csv import read_coupling_rows
 
 TOY = REPO / "tests" / "toyfix"
 Q, TOL, TARGET, RATE, DT = 0.1, 1e-3, 2.0, 10.0, 0.005
@@ -67,7 +67,7 @@ def test_nothing_outside_the_toy_module_names_it():
 
 def test_coupling_csv_has_its_column_and_its_convergence_measure(toy_run):
     out, result = toy_run
-    rows = list(csv.DictReader(open(out / "coupling.csv")))
+    rows = read_coupling_rows(out / "coupling.csv")
     assert len(rows) == 4 and {"toy_mean", "err_toy", "err_r"} <= set(rows[0])
     k = 4
     expected_w = Q ** (k - 1) * (1 - Q) / (1 - Q ** k)

@@ -74,6 +74,21 @@ def test_si_and_micro_agree_per_atom(tmp_path):
     summary = json.loads((tmp_path / "micro" / "summary.json").read_text())
     assert summary["units"] == "micro"
     assert summary["post_fields"]["current"]["unit"] == "nA/um^2"
+    # coupling.csv's header says each column's unit, and the numbers are in it: the micro run's
+    # times and mean current, converted by the header's units, are the si run's (docs/coupling_csv.md)
+    from coupler.coupling_csv import read_coupling_table
+
+    headers = {style: (tmp_path / style / "coupling.csv").read_text().splitlines()[0].split(",")
+               for style in ("si", "micro")}
+    for style, time_unit, current_unit in (("si", "s", "A/m^2"), ("micro", "us", "nA/um^2")):
+        assert {"step", f"time [{time_unit}]", f"dt [{time_unit}]", "err_r", "err_theta",
+                f"current_mean [{current_unit}]", "theta_mean [K]"} <= set(headers[style]), headers[style]
+    tables = {style: read_coupling_table(tmp_path / style / "coupling.csv") for style in ("si", "micro")}
+    assert np.array_equal(tables["si"]["step"], tables["micro"]["step"]) and len(tables["si"]["step"]) >= 2
+    np.testing.assert_allclose(tables["micro"]["time"] * units.factor("time", "micro"), tables["si"]["time"],
+                               rtol=1e-12)
+    np.testing.assert_allclose(tables["micro"]["current_mean"] * units.factor("current density", "micro"),
+                               tables["si"]["current_mean"], rtol=1e-9)
 
 
 @pytest.mark.parametrize("style", units.STYLES)

@@ -4,7 +4,6 @@ The reductions keep the bed as deep as the paper's (N particles in a cross-secti
 """
 from __future__ import annotations
 
-import csv
 import json
 import os
 import shutil
@@ -14,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from coupler.coupling_csv import read_coupling_rows
 
 SCENE = Path(__file__).resolve().parents[1] / "lammps_inputs" / "in.zohdi2014"
 
@@ -30,7 +30,7 @@ def run(out: Path, **variables) -> Path:
 
 
 def table(out: Path) -> dict[str, np.ndarray]:
-    rows = list(csv.DictReader(open(out / "coupling.csv")))
+    rows = read_coupling_rows(out / "coupling.csv")
     return {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
 
 

@@ -294,10 +294,9 @@ def last_contacts(csv: pathlib.Path) -> int | None:
     int or None
         None without rows or the column.
     """
-    import csv as csv_module
+    from coupler.coupling_csv import read_coupling_rows   # its header carries units: "time [s]"
 
-    with open(csv) as handle:
-        rows = list(csv_module.DictReader(handle))
+    rows = read_coupling_rows(csv)
     return int(rows[-1]["contacts"]) if rows and rows[-1].get("contacts") else None
 
 

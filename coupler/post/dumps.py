@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 import MDAnalysis as mda
 
+from coupler.coupling_csv import read_coupling_table
+
 AXES = "xyz"
 REQUIRED_COLUMNS = ("id", "radius")
 #: the positions a dump may carry, in the order they are preferred: wrapped, then unwrapped
@@ -450,13 +452,10 @@ def read_coupling(run_dir: pathlib.Path) -> dict[str, np.ndarray] | None:
     if not path.exists():
         return None
     try:
-        table = np.genfromtxt(path, delimiter=",", names=True, dtype=float, filling_values=np.nan,
-                              ndmin=1)
+        table = read_coupling_table(path)   # its header carries units: "time [s]"
     except ValueError as err:
         raise RunFolderError(f"{path}: unreadable CSV ({err})") from None
-    if table.dtype.names is None:
-        raise RunFolderError(f"{path}: no header row")
-    return {name: np.atleast_1d(table[name]) for name in table.dtype.names}
+    return table
 
 
 def read_platen(run_dir: pathlib.Path) -> tuple[np.ndarray, np.ndarray] | None:

@@ -346,10 +346,9 @@ def read_coupling_csv(path: Path) -> dict[str, np.ndarray]:
     -------
     dict of str to ndarray
     """
-    if not path.exists():
-        return {}
-    table = np.genfromtxt(path, delimiter=",", names=True, dtype=float, filling_values=np.nan, ndmin=1)
-    return {name: np.atleast_1d(table[name]) for name in table.dtype.names or ()}
+    from coupler.coupling_csv import read_coupling_table   # its header carries units: "time [s]"
+
+    return read_coupling_table(path) if path.exists() else {}
 
 
 def read_run(run_dir: Path) -> RunData:
