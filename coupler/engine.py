@@ -14,6 +14,7 @@ from __future__ import annotations
 import ctypes
 import itertools
 import re
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,6 +51,11 @@ CONTACT_HISTORY_FIX = "SINTER_CONTACT_HISTORY"
 _PLUGIN_WALL_FIX = re.compile(r"^\s*fix\s+(\S+)\s+\S+\s+wall/gran/soften(\s|$)")
 _UNFIX = re.compile(r"^\s*unfix\s+(\S+)")
 _READ_RESTART = re.compile(r"^\s*read_restart\s")
+#: f_NAME in a command (NAME may be empty: f_${id} names a fix only after substitution)
+_FIX_NAME = re.compile(r"(?<![A-Za-z0-9_])f_([A-Za-z0-9_]*)")
+#: a name that substitution may assemble from pieces: a substitution right after "f"/"f_" or
+#: right before a name character or another substitution (``f${x}``, ``${a}heat``, ``${a}${b}``)
+_ASSEMBLED = re.compile(r"(?<![A-Za-z0-9_])f_?\$|[})][A-Za-z0-9_$]|\$[A-Za-z0-9_][A-Za-z0-9_$]")
 
 
 # thermo keywords LAMMPS evaluates only inside a run (timings)
@@ -166,6 +172,11 @@ class Engine:
         self._restored: Checkpoint | None = None
         self._plugin_walls: list[str] = []
         self._checkpoints = 0
+        self._order_memo = None   # [local tags, their stable argsort, its inverse or None]: tag_order()
+        # what the commands so far could read of a fix's global values (fix_reference_possible)
+        self._fix_names: set[str] = set()   # NAME of every f_NAME in a command
+        self._assembled_names = False       # a command may assemble a name by substitution
+        self._reference_answer = None
         # the coupled run's output gate (fixes/plugin/outputs.py OutputGate) while it is closed,
         # and the run's first and last step for LAMMPS's time-dependent fixes (run ... start/stop)
         self._gate = None
@@ -213,6 +224,8 @@ class Engine:
         """
         self._views.clear()
         self._state.clear()
+        if "f_" in line or "$" in line:
+            self._note_references(line)
         self._commanding += 1
         try:
             self._lmp.command(line)
@@ -238,6 +251,38 @@ class Engine:
             self._plugin_walls.append(wall.group(1))
         elif unfix and unfix.group(1) in self._plugin_walls:
             self._plugin_walls.remove(unfix.group(1))
+
+    def _note_references(self, line: str) -> None:
+        """Keep what ``line`` could name of a fix's global values (see :meth:`fix_reference_possible`)."""
+        self._fix_names.update(_FIX_NAME.findall(line))
+        if "$" in line and _ASSEMBLED.search(line):
+            self._assembled_names = True
+
+    def fix_reference_possible(self, fix_ids) -> bool:
+        """Whether any LAMMPS command given so far may read a global value of one of ``fix_ids``
+        (f_ID, f_ID[n]) when LAMMPS evaluates it: a thermo keyword, a variable, fix print or
+        ave/time, now or later (LAMMPS evaluates variables when used). Conservative: an ``f_NAME``
+        with NAME a prefix of an ID (``f_${id}``: NAME empty; ``variable a string f_he``), or any
+        command that may assemble a name from substituted pieces (``f${x}``, ``${a}heat``,
+        ``${a}${b}``), counts as a possible reference.
+
+        Parameters
+        ----------
+        fix_ids : iterable of str
+            LAMMPS fix IDs.
+
+        Returns
+        -------
+        bool
+        """
+        # the sets only grow: their sizes tell whether the answer can have changed
+        key = (tuple(fix_ids), len(self._fix_names), self._assembled_names)
+        if self._reference_answer is not None and self._reference_answer[0] == key:
+            return self._reference_answer[1]
+        possible = self._assembled_names or any(fix_id.startswith(name) for fix_id in key[0]
+                                                for name in self._fix_names)
+        self._reference_answer = (key, possible)
+        return possible
 
     def _settle_unrestored_pair_settings(self) -> None:
         """Give pair granular a defined global cutoff after ``read_restart``.
@@ -667,6 +712,36 @@ class Engine:
         """
         return self.atoms("id")
 
+    def tag_order(self) -> np.ndarray:
+        """The stable argsort of the local atoms' tags (``tags()[order]`` is sorted), kept while
+        LAMMPS keeps its local order: between two passes it reorders atoms only when it sorts or
+        migrates them, so the checkpoint, the restore and the mechanics-input fingerprint of a
+        window share one sort (a read-only array: do not write to it).
+
+        Returns
+        -------
+        ndarray of int
+        """
+        tags = self.tags()
+        memo = self._order_memo
+        if memo is None or len(memo[0]) != len(tags) or not np.array_equal(memo[0], tags):
+            order = np.argsort(tags, kind="stable")
+            order.flags.writeable = False
+            memo = self._order_memo = [tags.copy(), order, None]
+        return memo[1]
+
+    def _rank_of_tags(self) -> np.ndarray:
+        """Each local atom's position among the sorted local tags (the inverse of
+        :meth:`tag_order`; what ``np.searchsorted(sorted_tags, tags)`` gives for unique tags)."""
+        order = self.tag_order()
+        memo = self._order_memo
+        if memo[2] is None:
+            inverse = np.empty_like(order)
+            inverse[order] = np.arange(len(order))
+            inverse.flags.writeable = False
+            memo[2] = inverse
+        return memo[2]
+
     def fix_per_atom_array(self, fix_id: str) -> np.ndarray:
         """Per-atom array of a fix (e.g. ``fix wall/gran ... contacts``), local atoms.
 
@@ -743,7 +818,7 @@ class Engine:
         if fresh:
             self.setup()
         tags = self.tags()
-        order = np.argsort(tags, kind="stable")
+        order = self.tag_order()
         self._checkpoints += 1
         # indexing by ``order`` copies already (a second .copy() was a transient of the whole state)
         cp = Checkpoint(step=self.step, time=self.time, dt=self.dt, tags=tags[order], fresh=fresh,
@@ -805,10 +880,11 @@ class Engine:
         """Write ``cp``'s arrays (all, or ``names``) to the atoms by tag; True if atoms moved rank."""
         wanted = [n for n in cp.arrays if (names is None or n in names) and (fields or not n.startswith("d_"))]
         tags = self.tags()
-        same_here = len(tags) == len(cp.tags) and np.array_equal(np.sort(tags), cp.tags)
-        same = self.comm.allreduce(bool(same_here), op=MPI.LAND)
+        same_here = len(tags) == len(cp.tags) and np.array_equal(tags[self.tag_order()], cp.tags)
+        same = self.comm.allreduce(bool(same_here), op=MPI.LAND) if self.comm.Get_size() > 1 else same_here
         if same:
-            index = np.searchsorted(cp.tags, tags)
+            # the checkpoint's tags are sorted and unique: atom k's row there is its rank among them
+            index = self._rank_of_tags()
             for name in wanted:
                 self.atoms(name)[...] = cp.arrays[name][index]
             return False
@@ -999,6 +1075,7 @@ class FieldComm:
         self._halo.restype = ctypes.c_int
         self._halo.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_long]
         self._contact_capacity = 0   # the arrays of the next find: the last count and a margin
+        self._contact_buffers: dict[str, np.ndarray] = {}   # contacts' arrays, reused when free (_free_buffer)
         # the last topology's index arrays (read-only) and its number (see contacts())
         self._pairs, self.topology = None, None
         self._pcg = lib.sinter_pcg_preconditioned
@@ -1113,8 +1190,8 @@ class FieldComm:
         """
         while True:   # the plugin writes into these arrays; too small: it counts, and again
             capacity = self._contact_capacity
-            i, j = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
-            d, a, area = np.empty(capacity), np.empty(capacity), np.empty(capacity)
+            i, j = (self._free_buffer(name, capacity, np.int64) for name in ("i", "j"))
+            d, a, area = (self._free_buffer(name, capacity, np.float64) for name in ("d", "a", "area"))
             n = self._fill(self._handle, self._id, capacity, i.ctypes.data, j.ctypes.data, d.ctypes.data,
                            a.ctypes.data, area.ctypes.data)
             if n < 0:
@@ -1134,6 +1211,21 @@ class FieldComm:
             i.flags.writeable = j.flags.writeable = False   # shared by the graphs of this topology
             self._pairs, self.topology = (i, j), next(_TOPOLOGIES)
         return (*self._pairs, d[:n], a[:n], area[:n])
+
+    def _free_buffer(self, name: str, capacity: int, dtype) -> np.ndarray:
+        """The kept array ``name`` of :meth:`contacts` if nothing else holds it, else a new one
+        (kept from now on). A graph of an earlier call that is still alive holds views of its
+        arrays (a view holds its base: the reference count shows it), so its values are never
+        overwritten; the arrays of a released graph are written again instead of fresh pages
+        (at 1e4: ~470 minor page faults, ~0.5 ms per call)."""
+        import sys
+
+        kept = self._contact_buffers.get(name)
+        # referenced by the dict, ``kept`` and getrefcount's argument only: free
+        if kept is not None and len(kept) == capacity and kept.dtype == dtype and sys.getrefcount(kept) <= 3:
+            return kept
+        kept = self._contact_buffers[name] = np.empty(capacity, dtype=dtype)
+        return kept
 
     def topology_of(self, i) -> int | None:
         """The topology number of a graph whose pairs' first ends are ``i``: a key for what

@@ -351,6 +351,8 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     network_args = (g.i, g.j, network.conductance, g.n, index, network.wall_conductance, t_wall, is_held)
     state = (theta_now, theta_star, is_held, capacity_rate, rate_now)
     kept = _kept_step(g, memo, network, state, joule_next, phi, rtol)
+    if kept is None and memo:   # another step: the last one's arrays go before this one's are made
+        memo.clear()
     if kept is not None and kept.get("step") is not None:   # the same step: its answer
         step = kept["step"]
         rate, walls = step.rate, step.wall_power
@@ -448,11 +450,15 @@ def nothing_to_solve(theta, rate, heat, network, held_temperature, allmax=None) 
     -------
     bool
     """
-    t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), network.wall_particles.shape)
-    boundary = np.concatenate([np.atleast_1d(np.asarray(held_temperature, dtype=float)), t_wall])
-    theta = np.asarray(theta, dtype=float)
-    local = np.array([theta.max(initial=-np.inf), -theta.min(initial=np.inf), boundary.max(initial=-np.inf),
-                      -boundary.min(initial=np.inf), float(np.any(heat != 0.0) or np.any(rate != 0.0))])
+    source = float(np.asarray(heat).any() or np.asarray(rate).any())   # a nonzero (or NaN) value
+    if source > 0.0:   # the answer is False whatever the rest: the same reduction, unread values
+        local = np.array([0.0, 0.0, 0.0, 0.0, source])
+    else:
+        t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), network.wall_particles.shape)
+        boundary = np.concatenate([np.atleast_1d(np.asarray(held_temperature, dtype=float)), t_wall])
+        theta = np.asarray(theta, dtype=float)
+        local = np.array([theta.max(initial=-np.inf), -theta.min(initial=np.inf), boundary.max(initial=-np.inf),
+                          -boundary.min(initial=np.inf), source])
     hi, neg_lo, b_hi, neg_b_lo, source = local if allmax is None else allmax(local)
     if source > 0.0 or not np.isfinite(hi) or hi != -neg_lo:
         return False

@@ -162,8 +162,9 @@ class WindowLoop:
             host.add_time("checkpoint", time.perf_counter() - t0)
             # this rank's rows: the atoms it owns at the checkpoint; u^L is the checkpoint's
             rows = WindowRows(host.comm, cp.tags)
-            measures = [FieldMeasure("r", None, s.tolerance("r"), cp.arrays["x"].copy())]
-            measures += [FieldMeasure(c.name, c.field, s.tolerance(c.name), cp.arrays["d_" + c.field].copy())
+            # u^L is the checkpoint's own arrays (nothing writes into a checkpoint or a measure's start)
+            measures = [FieldMeasure("r", None, s.tolerance("r"), cp.arrays["x"])]
+            measures += [FieldMeasure(c.name, c.field, s.tolerance(c.name), cp.arrays["d_" + c.field])
                          for c in fields]
             outcome, lam = None, 1.0
             errors = {m.name: 0.0 for m in measures}
@@ -235,7 +236,7 @@ class WindowLoop:
                 host.hook(api.AFTER_MECHANICS, ctx)
                 host.iterations += 1
                 # the iterates on this rank's rows (atoms that changed rank in the pass exchanged)
-                aligned = rows.align(eng.tags())
+                aligned = rows.align(eng.tags(), order=eng.tag_order())
                 iterates = aligned.collect([eng.atoms("x")] + [eng.field(m.field) for m in measures[1:]])
                 if k > 1 and len(measures) > 1 and host.acceleration.active:
                     iterates[1:] = self._accelerate(measures[1:], iterates[1:], rows, aligned)
@@ -249,7 +250,8 @@ class WindowLoop:
                     for m in measures:
                         m.first = errors[m.name]
                 if history is not None:
-                    history[k] = (inputs_now, fingerprint, [a.copy() for a in iterates], errors)
+                    # the iterates themselves: nothing writes into them (each pass collects new ones)
+                    history[k] = (inputs_now, fingerprint, list(iterates), errors)
                     history.pop(k - 3, None)   # the 2-cycle test looks back three iterations
                 if not s.implicit:
                     outcome, lam = "accept", 1.0
@@ -281,6 +283,10 @@ class WindowLoop:
                 outcome = "reject"
             if outcome == "accept":
                 host.replay_window(cp, window, nsub, h)   # LAMMPS's time-dependent fixes, if any
+                # the window's start state and iterates are done with: released before the
+                # fixes' accept (their solves hold a run's memory peak; the checkpoint is 164 B
+                # per atom)
+                cp = measures = iterates = aligned = history = mech_inputs = inputs_now = None
                 host.acceleration.accept()
                 host.accept_window(window, nsub, k, errors, passes=passes, inferred=inferred)
                 host.dt = controller.after_accept(host.dt, lam)
