@@ -334,6 +334,17 @@ class SinterFix:
         """
         return not self.has(api.AFTER_MECHANICS)
 
+    def column_units(self) -> dict[str, str]:
+        """The SI unit of each of its coupling.csv columns, as declared (``Column.unit``); a fix
+        whose units depend on its parameters (the current's model) overrides it.
+
+        Returns
+        -------
+        dict of str to str
+            Column name -> unit text ("" for none).
+        """
+        return {c.name: c.unit for c in self.columns}
+
     def reads_temperature_iterate(self) -> bool:
         """Whether this fix's ``after_mechanics`` or ``accept`` reads ``d_temperature`` (a window's
         iterate theta^{L+1,K}, before sinter/thermal's accept re-solves it). When no hook between

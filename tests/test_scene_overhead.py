@@ -4,12 +4,12 @@ when a command can read them, and still hold the last accepted state's values af
 the checkpoint, restore and mechanics-input fingerprint share one sort of the local tags."""
 from __future__ import annotations
 
-import csv
 
 import numpy as np
 import pytest
 
 from conftest import REPO, run_sinter
+from coupler.coupling_csv import read_coupling_rows
 from coupler.engine import Engine
 
 
@@ -44,8 +44,7 @@ def test_unread_global_outputs_hold_the_run_end_after_it(tmp_path):
     (tmp_path / "in.unread").write_text(text)
     result = run_sinter(tmp_path / "in.unread", "--out", tmp_path / "out", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
-    with open(tmp_path / "out" / "coupling.csv") as handle:
-        rows = list(csv.DictReader(handle))
+    rows = read_coupling_rows(tmp_path / "out" / "coupling.csv")   # (bare column names)
     words = (tmp_path / "out" / "globals.txt").read_text().split()
     assert words[0] == "GLOBALS"
     windows, iterations, theta_mean = (float(w) for w in words[1:4])
