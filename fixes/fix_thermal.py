@@ -179,6 +179,8 @@ class ThermalFix(SinterFix):
         # at the last accept: the distributed path writes only those); None: every row is
         self.owned = None
         self.trial = None
+        self._trial_graph = None   # weakref to the local graph of the trial's tags
+        self._fresh = None         # (weakref to a graph, owned) whose _refresh is done
         # the last compiled heat step's operator and answer, reused by the re-solve at the accepted
         # state (fixes/local_solves.py trapezoidal_step_local); emptied at every accept and reject
         self.heat_memo = {}
@@ -435,7 +437,7 @@ class ThermalFix(SinterFix):
         own = g.own
         tags = g.tag[own] if local else g.tag
         if local:
-            self._refresh(ctx.comm, tags)   # atoms that changed rank since the last accept
+            self._refresh(ctx.comm, tags, g)   # atoms that changed rank since the last accept
         theta_now = self.theta_accepted[tags]
         rate_now = self.rate_accepted[tags]
         heat = _own_joule(eng, g) if local else self.joule(ctx, g)
@@ -446,6 +448,7 @@ class ThermalFix(SinterFix):
                          "contact: conduction solve skipped until that changes")
                 self.skipped_note = True
             self.trial = (tags, theta_now, rate_now, heat)
+            self._trial_graph = weakref.ref(g)
             eng.field("temperature")[...] = theta_now if local else theta_now[own]
             return
         self.skipped_note = False
@@ -470,6 +473,7 @@ class ThermalFix(SinterFix):
 
                 raise NumericalFailure(f"fix {self.id} sinter/thermal: {err}") from None
         self.trial = (tags, step.theta, step.rate, heat)
+        self._trial_graph = weakref.ref(g)   # whose own atoms ``tags`` are (the accept's refresh memo)
         eng.field("temperature")[...] = step.theta if local else step.theta[own]
         self.iterations += step.iterations
         self.solves += 1
@@ -518,6 +522,9 @@ class ThermalFix(SinterFix):
         # this rank's rows only (no gather: nothing proportional to the atom count per window)
         self.theta_accepted[tags], self.rate_accepted[tags] = theta, rate
         self.owned = np.sort(tags)
+        # every rank's rows are now its atoms in the trial's graph: a refresh for that graph would
+        # move nothing on any rank (the ranks' graphs are built together, so all skip it alike)
+        self._fresh = (self._trial_graph, self.owned)
         self.comm = ctx.comm
         power = np.sum(heat)
         if self.conduct_walls:
@@ -557,7 +564,7 @@ class ThermalFix(SinterFix):
     # ---- output ------------------------------------------------------------------------------
     def values(self, ctx) -> dict:
         g = ctx.last_graph.local
-        self._refresh(ctx.comm, g.tag[g.own])
+        self._refresh(ctx.comm, g.tag[g.own], g)
         theta = self.theta_accepted[g.tag[g.own]]
         total, count = g.allsum([theta.sum(), len(theta)])
         if count == 0:   # an empty box (atoms still to come: fix pour)
@@ -600,14 +607,25 @@ class ThermalFix(SinterFix):
     _STATE = ("theta_accepted", "rate_accepted", "capacity_by_tag", "theta_initial", "heat_in",
               "power_accepted", "solves", "mass_by_tag", "type_by_tag")
 
-    def _refresh(self, comm, tags) -> None:
-        """Rows of ``tags`` (this rank's atoms now) up to date: the accepted values of atoms that
-        changed rank since the last accept come from the rank that owned them then; only those
-        atoms are exchanged (collective). O(own atoms): membership by two per-tag flags, no sort
-        or set operation over the rank's atoms (np.setdiff1d/union1d were ~2 ms per call at
-        1e4 own atoms, 4-5 calls per window)."""
+    def _refresh(self, comm, tags, graph=None) -> None:
+        """Rows of ``tags`` (this rank's atoms now, the own atoms of ``graph``) up to date: the
+        accepted values of atoms that changed rank since the last accept come from the rank that
+        owned them then; only those atoms are exchanged (collective). O(own atoms): membership by
+        two per-tag flags, no sort or set operation over the rank's atoms (np.setdiff1d/union1d
+        were ~2 ms per call at 1e4 own atoms, 4-5 calls per window). Done once per graph: again
+        for the same graph (the accept's re-solve, the accepted outputs) it would move nothing,
+        so it is skipped, on every rank alike (the ranks build their graphs together): 2 exchanges
+        a window of two passes instead of 5."""
         if self.owned is None or comm.Get_size() == 1:
             return   # one rank: no atom changes rank, and the exchange below would change nothing
+        fresh = self._fresh
+        if graph is not None and fresh is not None and fresh[0]() is graph and fresh[1] is self.owned:
+            return
+        self._refresh_exchange(comm, tags)
+        self._fresh = (weakref.ref(graph), self.owned) if graph is not None else None
+
+    def _refresh_exchange(self, comm, tags) -> None:
+        """_refresh's exchange (collective)."""
         mine = self._owned_flags()
         arrived = tags[~mine[tags]]
         here = self._scratch_flags

@@ -350,7 +350,7 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), index.shape)
     network_args = (g.i, g.j, network.conductance, g.n, index, network.wall_conductance, t_wall, is_held)
     state = (theta_now, theta_star, is_held, capacity_rate, rate_now)
-    kept = _kept_step(g, memo, network, state, joule_next, phi, rtol)
+    kept, free_max = _kept_step(g, memo, network, state, joule_next, phi, rtol, float(np.count_nonzero(~is_held)))
     if kept is not None and kept.get("step") is not None:   # the same step: its answer
         step = kept["step"]
         rate, walls = step.rate, step.wall_power
@@ -368,10 +368,10 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     else:
         w, extra, diagonal, rhs, x0, slots, base = kernels.trapezoid_prepare(
             *network_args, theta_star, capacity_rate, theta_now, rate_now, joule_next, phi)
-    if kept is not None:   # the same held particles on every rank: the same cap, no reduction
+    if kept is not None:   # the same held particles on every rank: the same cap
         maxiter = kept["maxiter"]
-    else:
-        maxiter = max(100, 10 * int(g.allmax(float(np.count_nonzero(~is_held)))))
+    else:   # the largest free count over the ranks (the same cap on every rank)
+        maxiter = max(100, 10 * int(free_max))
     x, status, iterations, residual = g.compiled_pcg(w, ~is_held, extra, diagonal, rhs, x0, rtol, maxiter)
     if status == 2:
         raise RuntimeError("distributed CG broke down (p.Ap <= 0); is the matrix SPD?")
@@ -387,22 +387,24 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     return step
 
 
-def _kept_step(g, memo, network, state, joule, phi, rtol) -> dict | None:
+def _kept_step(g, memo, network, state, joule, phi, rtol, free) -> tuple[dict | None, float]:
     """What of the step remembered in ``memo`` serves this one (collective): None (nothing),
     the memo without its ``step`` (the same operator and state, another Joule heat), or the
-    memo (the same step). Every rank remembers the same calls, so whether to ask is the same
-    on every rank; the answer is agreed by one reduction."""
+    memo (the same step); and the largest of ``free`` (this rank's free particles) over the
+    ranks, the CG's iteration cap. Every rank remembers the same calls, so whether to ask is
+    the same on every rank; the answers are agreed by one reduction (one rendezvous less than
+    two back to back)."""
     if not memo:
-        return None
+        return None, float(g.allmax(free))
     same_state = (memo["network"]() is network and memo["phi"] == phi and memo["rtol"] == rtol
                   and all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(state, memo["state"])))
     same_joule = same_state and np.array_equal(joule, memo["joule"])
-    state_differs, joule_differs = g.allmax([float(not same_state), float(not same_joule)])
+    state_differs, joule_differs, free_max = g.allmax([float(not same_state), float(not same_joule), free])
     if state_differs > 0.0:
-        return None
+        return None, free_max
     if joule_differs > 0.0:
-        return {key: value for key, value in memo.items() if key != "step"}
-    return memo
+        return {key: value for key, value in memo.items() if key != "step"}, free_max
+    return memo, free_max
 
 
 def heat_rate_at(g, network, theta, joule):

@@ -13,7 +13,8 @@ softens). ``effects``:
   Joule heat, conduction (platen held at 1000 K, bottom a cooled copper plate at 300 K);
   the mechanics is not fed back, so every window accepts at its first iteration;
 - ``all``:    ``fields`` plus softening (plugin pair style and walls, the paper's law) and, when
-  fixes/fix_bond.py is present, adhesive bonds: every effect the coupler has.
+  fixes/fix_bond.py is present, adhesive bonds: every effect the coupler has; with bonds the ghost
+  cutoff follows the shipped scenes' rule, 1.1 x the longest bond 2 R (1 + eps_star) (0.173 m).
 
 The stagger's window is the LAMMPS time step (the paper's n = 1), so a window is one iteration =
 one LAMMPS step plus the coupling work. Each size runs twice, as child processes through
@@ -48,6 +49,10 @@ OVERLAP = 0.03                  # of the diameter: neighbour spacing 0.97 D
 TIMESTEP = 5e-4                 # s: ~1/20 of the Hertz contact time at these overlaps (E = 1e7 Pa)
 # steps per size: enough windows to average over, little enough for this shared 2-core machine
 STEPS = {1000: 200, 10000: 60, 50000: 15}
+BOND_EPS_STAR = 0.05            # the bonds' eps_star (effects all)
+# the ghost cutoff of the shipped scenes (lammps_inputs/zohdi2014_effects_full.in): the longest bond,
+# 2 R (1 + eps_star), and 10% (fixes/fix_bond.py checks that it covers 2 R_max (1 + rupture))
+GHOST_CUTOFF = 1.1 * 2.0 * RADIUS * (1.0 + BOND_EPS_STAR)
 MODEL = "hertz/material 1e7 0.3 0.3 damping coeff_restitution tangential linear_nohistory 1.0 0.1 limit_damping"
 
 
@@ -129,7 +134,7 @@ def write_bed_script(path: pathlib.Path, n: int, effects: str, steps: int, plate
         "atom_style      sphere",
         "atom_modify     map array",
         "boundary        f p p",
-        "comm_modify     vel yes" + (" cutoff 0.5" if bond else ""),
+        "comm_modify     vel yes" + (f" cutoff {GHOST_CUTOFF:.6g}" if bond else ""),
     ]
     if processors:
         lines.append(f"processors      {processors}")
@@ -164,7 +169,7 @@ def write_bed_script(path: pathlib.Path, n: int, effects: str, steps: int, plate
     if soften:
         lines.append("fix             soft all sinter/soften law zohdi theta_star 500 kmin_ratio 0.01")
     if bond:
-        lines.append("fix             glue all sinter/bond eps_star 0.05 K_b 1e5 p 2 soften soft")
+        lines.append(f"fix             glue all sinter/bond eps_star {BOND_EPS_STAR} K_b 1e5 p 2 soften soft")
     if effects != "none":
         lines.append(f"sinter/stagger  scheme fixed-point tol 5e-4 iterations 10 dt {timestep} dt_max {timestep}")
     lines += ["thermo          1000", f"run             {steps}", ""]

@@ -15,16 +15,20 @@ time includes its waits at collectives), and per field solve (current, heat) the
 calls, iterations, and its seconds split into set-up, preconditioner, products, ghost exchanges
 and reductions (the exchanges and reductions are where a rank waits for the other). The
 assembly share is assembly / window time; it is measured at each size of SIZES so its growth
-with N and with ranks shows. The full run adds the 20000 bed on 2 ranks cut
-across x instead (``processors 2 1 1``: one rank boundary across the current's path, not two
-along it; ``..._processors_211`` keys), beside the headline. Goal (issues 8 and 16): speed-up >= 1.6 at 20000
-(quick mode measures 4000 only).
+with N and with ranks shows. The full run adds the 20000 bed on 2 ranks with no ``processors``
+line, LAMMPS's own grid, what a user gets (for this bed, whose x extent is the longest, LAMMPS
+cuts across x, ``2 by 1 by 1``: one rank boundary across the current's path, not two along it;
+``..._processors_211`` keys, named by the grid LAMMPS chose), beside the headline. Every case
+records the grid LAMMPS reported (``grid``, from log.lammps). The ghost cutoff is the shipped
+scenes' rule (coupler/bench/coupling.py ``GHOST_CUTOFF``). Goal (issues 8 and 16): speed-up >= 1.6
+at 20000 (quick mode measures 4000 only).
 Returns and writes ``out_dir/mpi_scaling.json``.
 """
 from __future__ import annotations
 
 import json
 import pathlib
+import re
 import time
 
 from coupler.bench.coupling import bed_atoms, run_child, write_bed_script
@@ -38,17 +42,27 @@ HEADLINE = (f"speedup_2_over_1_ratio_{bed_atoms(SIZES_FULL[-1])}",   # the READM
             f"lammps_speedup_2_over_1_ratio_{bed_atoms(SIZES_FULL[-1])}")
 
 
-def _case(n: int, ranks: int, work: pathlib.Path, processors: str = "1 2 1") -> dict:
+def _grid(log: pathlib.Path) -> str | None:
+    """The processor grid LAMMPS reported in ``log`` ("2 1 1"), None if it says none."""
+    found = re.search(r"^\s*(\d+) by (\d+) by (\d+) MPI processor grid", log.read_text(), re.M)
+    return " ".join(found.groups()) if found else None
+
+
+def _case(n: int, ranks: int, work: pathlib.Path, processors: str | None = "1 2 1") -> dict:
+    """One run; ``processors`` None: no ``processors`` line (LAMMPS's own grid)."""
     steps = STEPS.get(n, 10)
-    name = f"{n}_{ranks}" + ("" if processors == "1 2 1" else "_" + processors.replace(" ", ""))
+    name = f"{n}_{ranks}" + ("" if processors == "1 2 1" else "_" + (processors or "default").replace(" ", ""))
     script = write_bed_script(work / f"in.bed_all_{name}", n, "all", steps, platen_speed=PLATEN_SPEED,
                               processors=processors if ranks > 1 else None)
     got = run_child(script, work / f"run_{name}", ranks=ranks, module="coupler.bench.mpi_scaling")
+    grid = _grid(work / f"run_{name}" / "log.lammps")
+    if ranks > 1 and processors is None:
+        processors = grid   # named by the grid LAMMPS chose
     window = got["window_seconds"]
     per_rank = got["timings_per_rank"]
     shares = [{k: v / window for k, v in t.items()} for t in per_rank]
     return {
-        "n": bed_atoms(n), "ranks": ranks, "processors": processors if ranks > 1 else None,
+        "n": bed_atoms(n), "ranks": ranks, "processors": processors if ranks > 1 else None, "grid": grid,
         "windows": got["windows"], "iterations": got["iterations"],
         "window_s": window, "window_per_step_s": window / got["windows"],
         "timings_per_rank": per_rank,
@@ -157,11 +171,11 @@ def run(out_dir: pathlib.Path, quick: bool = False) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     cases = [_case(n, ranks, work) for n in (SIZES_QUICK if quick else SIZES_FULL) for ranks in (1, 2)]
-    if not quick:   # the same bed cut across the current's path instead (one rank boundary, not two)
-        cases.append(_case(SIZES_FULL[-1], 2, work, processors="2 1 1"))
+    if not quick:   # the same bed on LAMMPS's own grid (across the current's path: one rank boundary, not two)
+        cases.append(_case(SIZES_FULL[-1], 2, work, processors=None))
     result = {"benchmark": "mpi_scaling", "quick": quick, "cases": cases}
     for c in cases:
-        if c["processors"] not in (None, "1 2 1"):
+        if c["ranks"] > 1 and c["processors"] != "1 2 1":
             one = next(o for o in cases if o["n"] == c["n"] and o["ranks"] == 1)
             split = c["processors"].replace(" ", "")
             result[f"speedup_2_over_1_ratio_{c['n']}_processors_{split}"] = one["window_s"] / c["window_s"]

@@ -239,11 +239,15 @@ class WindowLoop:
                 iterates = aligned.collect([eng.atoms("x")] + [eng.field(m.field) for m in measures[1:]])
                 if k > 1 and len(measures) > 1 and host.acceleration.active:
                     iterates[1:] = self._accelerate(measures[1:], iterates[1:], rows, aligned)
-                if not self._finite(measures):
+                # eq 47: per-rank parts of the two sums of every measure and whether this rank's
+                # iterate is finite, one reduction (the ranks' non-finite count stops the window)
+                finite = self._finite_here(measures)
+                parts = [part for m, now in zip(measures, iterates) for part in m.sums(now)] if finite \
+                    else [0.0] * (2 * len(measures))
+                totals = rows.sums(parts + [0.0 if finite else 1.0])
+                if totals[-1] > 0.0:
                     outcome = "nan"
                     break
-                # eq 47: per-rank parts of the two sums of every measure, one reduction
-                totals = rows.sums([part for m, now in zip(measures, iterates) for part in m.sums(now)])
                 errors = {m.name: ratio(totals[2 * n], totals[2 * n + 1]) for n, m in enumerate(measures)}
                 if k == 1:
                     for m in measures:
@@ -413,9 +417,11 @@ class WindowLoop:
         equal = b is not None and same(a, b)
         return bool(comm.allreduce(equal, op=MPI.LAND)) if comm.Get_size() > 1 else equal
 
-    def _finite(self, measures) -> bool:
-        eng, comm = self.host.engine, self.host.comm
+    def _finite_here(self, measures) -> bool:
+        """Whether this rank's positions and measured fields are finite (not collective: the
+        window loop reduces it with the error sums of eq 47)."""
+        eng = self.host.engine
         ok = bool(np.isfinite(eng.atoms("x")).all())
         for m in measures[1:]:
             ok &= bool(np.isfinite(eng.field(m.field)).all())
-        return bool(comm.allreduce(ok, op=MPI.LAND)) if comm.Get_size() > 1 else ok
+        return ok
