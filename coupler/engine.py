@@ -48,6 +48,7 @@ FIELD_COMM_FIX = "sinter_field_comm"   # the plugin's SINTER/COMM (Engine.field_
 CONTACT_HISTORY_FIX = "SINTER_CONTACT_HISTORY"
 _PLUGIN_WALL_FIX = re.compile(r"^\s*fix\s+(\S+)\s+\S+\s+wall/gran/soften(\s|$)")
 _UNFIX = re.compile(r"^\s*unfix\s+(\S+)")
+_THERMO_STYLE = re.compile(r"\s*thermo_(style|modify)\s")
 _READ_RESTART = re.compile(r"^\s*read_restart\s")
 
 
@@ -194,6 +195,11 @@ class Engine:
         # breakdown and neighbour counts, printed only; the state after the pass is the same)
         self.pass_statistics = False
         self.run_bounds: tuple[int, int] | None = None
+        # the thermo line needs energy or virial tallies (LAMMPS's default style: pe, press): a
+        # run with pre no right after a restore fails in its set-up line (see run); learnt at the
+        # first failure, forgotten when the script changes its thermo
+        self._thermo_tallies = False
+        self._tallies_void = False   # reset_timestep of a restore since the last set-up
 
     # ---- lifetime -------------------------------------------------------------------
     def __enter__(self) -> "Engine":
@@ -248,6 +254,8 @@ class Engine:
         if _READ_RESTART.match(line):
             self._settle_unrestored_pair_settings()
             self._state.clear()
+        if _THERMO_STYLE.match(line):
+            self._thermo_tallies = False
         if re.match(r"\s*(fix|unfix)\s", line):
             # a style given through a variable (``fix platen all ${contact_wall} ...``, as the
             # scenes do) is seen only after LAMMPS's substitution: without it such a wall's
@@ -338,6 +346,8 @@ class Engine:
             # LAMMPS's set-up puts the gated fixes back into its lists: set up, close, then run
             self.setup()
             pre = False
+        elif not pre and self._tallies_void and self._thermo_tallies:
+            self._setup_keeping_forces()   # what the failure below would lead to, without it
         try:
             self.command(f"run {int(nsteps)} pre {'yes' if pre else 'no'} post {post}{span}")
         except LammpsError as err:
@@ -346,9 +356,11 @@ class Engine:
             # prints pe or press
             if pre or self._restored is None or "was not tallied on needed timestep" not in str(err):
                 raise
+            self._thermo_tallies = True
             self._setup_keeping_forces()
             self.command(f"run {int(nsteps)} pre no post {post}{span}")
         self._restored = None
+        self._tallies_void = False
 
     def _bounds(self) -> str:
         """`` start S stop E`` inside a coupled run (the script's run's, ``run_bounds``): LAMMPS's
@@ -364,6 +376,7 @@ class Engine:
     def setup(self) -> None:
         """LAMMPS's set-up (``run 0 pre yes post no``); a closed output gate is closed again."""
         self.command(f"run 0 pre yes post no{self._bounds()}")
+        self._tallies_void = False
         if self._gate is not None:
             self._gate.close()
 
@@ -811,6 +824,7 @@ class Engine:
                                f"holds checkpoint {self._checkpoints} only")
         moved = self._put_back(cp, fields)
         self.command(f"reset_timestep {cp.step} time {cp.time!r}")
+        self._tallies_void = True
         if self.dt != cp.dt:
             self.command(f"timestep {cp.dt!r}")
         self._restored = cp

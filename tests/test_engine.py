@@ -360,3 +360,52 @@ def test_rerun_with_a_moving_plugin_wall_named_through_a_variable_is_bitwise():
         eng.restore(cp)
         eng.run(20)
         assert_equal_by_tag(by_tag(eng), first)
+
+
+def _coupled_bed_run(work: pathlib.Path, relearn: bool, monkeypatch) -> tuple[dict, str]:
+    """The benchmark bed (500 spheres, every effect, two passes a window) with LAMMPS's default
+    thermo style (pe, press), run through the Runner; with ``relearn`` the engine forgets before
+    every pass that this thermo needs a set-up after a restore (the former behaviour: try, fail,
+    set up, run). Returns the LAMMPS commands' counts and the final dump's text."""
+    from coupler import engine as engine_module
+    from coupler.bench.coupling import write_bed_script
+    from coupler.runner import Runner
+
+    work.mkdir()
+    script = write_bed_script(work / "in.bed", 500, "all", 4, platen_speed=0.5)
+    text = script.read_text().replace("thermo_style    custom step time ke atoms\n", "")
+    script.write_text(text.replace("run             4", "run             4\nwrite_dump all custom final.dump id x y z "
+                                   "vx vy vz fx fy fz d_temperature modify format float %.17g sort id"))
+    counts = {"failed": 0, "setups": 0}
+    command, run = engine_module.Engine.command, engine_module.Engine.run
+
+    def counted(self, line):
+        counts["setups"] += "run 0 pre yes" in line
+        try:
+            return command(self, line)
+        except LammpsError:
+            counts["failed"] += 1
+            raise
+
+    def forgetful(self, *args, **kwargs):
+        self._thermo_tallies = False
+        return run(self, *args, **kwargs)
+
+    monkeypatch.setattr(engine_module.Engine, "command", counted)
+    if relearn:
+        monkeypatch.setattr(engine_module.Engine, "run", forgetful)
+    assert Runner(script, work / "run", quiet=True, progress=False).execute() == 0
+    return counts, (work / "run" / "final.dump").read_text()
+
+
+def test_restored_pass_with_an_energy_thermo_line_sets_up_without_failing_first(tmp_path, monkeypatch):
+    """After a restore, ``run 1 pre no`` fails in its thermo line when the style prints pe or
+    press (reset_timestep voided the tallies); the engine then sets up and re-runs. Learnt at
+    the first failure, later passes set up directly: one failure per run instead of one per
+    re-run pass, and the same state bit for bit (the failed run changed nothing)."""
+    learnt, state = _coupled_bed_run(tmp_path / "learnt", False, monkeypatch)
+    monkeypatch.undo()
+    former, former_state = _coupled_bed_run(tmp_path / "former", True, monkeypatch)
+    assert former["failed"] == former["setups"] - 1 >= 3   # every window re-runs its pass once
+    assert learnt["failed"] == 1 and learnt["setups"] == former["setups"]
+    assert state == former_state
