@@ -234,6 +234,7 @@ class SoftenFix(SinterFix):
     needs = ("temperature",)
     fields = ("stiffness",)
     feeds_mechanics = True
+    needs_plugin = True     # an atom created in a pass gets factor 1 from the plugin's SINTER/INITIAL
     mask = api.SETUP | api.BEFORE_MECHANICS
     post_fields = (api.PostField("stiffness", "", "stiffness factor s"),)
     outputs = (api.Output("stiffness_factor_min", "", "smallest factor so far"), api.Output("softening_laws"))
@@ -372,8 +373,12 @@ class SoftenFix(SinterFix):
     def declare(self, engine) -> None:
         self.engine = engine
         # fix property/atom starts at 0, which hertz/material would divide by
-        if engine.natoms:   # (an empty box: atoms created later get 1 through new_atoms)
+        if engine.natoms:
             engine.command("set group all d_stiffness 1.0")
+        # an atom LAMMPS creates inside a pass (fix pour, fix deposit) would otherwise start with
+        # whatever its slot held (a ghost's factor on more than one rank, 0 on one) until
+        # new_atoms gives it 1 at the window's end (fixes/plugin/fix_sinter_initial.h)
+        engine.command(f"fix {self.id}_initial all SINTER/INITIAL d_stiffness 1.0")
 
     def setup(self, ctx) -> None:
         self.prepare(ctx.engine)
@@ -422,9 +427,11 @@ class SoftenFix(SinterFix):
         """Factors ordered by atom tag (with the tags), so a re-sort of LAMMPS's local atoms
         between iterations does not count as a change."""
         eng = self.engine
-        tags = eng.tags()
-        order = np.argsort(tags, kind="stable")
-        return np.stack([tags[order].astype(float), np.array(eng.field("stiffness"))[order]])
+        order = eng.tag_order()   # one sort while LAMMPS keeps its local order (the window's passes)
+        known = getattr(self, "_sorted_tags", None)
+        if known is None or known[0] is not order:
+            known = self._sorted_tags = (order, eng.tags()[order].astype(float))
+        return np.stack([known[1], eng.field("stiffness")[order]])
 
     def state(self) -> dict:
         # the factors themselves are LAMMPS per-atom data (d_stiffness), saved in its restart file
