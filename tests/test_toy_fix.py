@@ -22,7 +22,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import REPO, subprocess_env
+from conftest import MPIRUN, REPO, subprocess_env
 
 TOY = REPO / "tests" / "toyfix"
 Q, TOL, TARGET, RATE, DT = 0.1, 1e-3, 2.0, 10.0, 0.005
@@ -149,3 +149,23 @@ def test_iqn_ils_beats_aitken_on_a_stiff_coupled_fixed_point(tmp_path):
         iterations[acceleration] = summary["iterations"] / summary["coupling_steps"]
     # eight distinct factors: IQN-ILS (GMRES-like) needs at most 8 + 1 evaluations per window
     assert iterations["iqn-ils"] <= 9 < iterations["aitken"] < iterations["none"], iterations
+
+
+def test_a_nan_on_one_rank_stops_both_ranks_with_the_diagnostic(tmp_path):
+    """From t = 0.012 s the toy field of atom 1 is NaN, on the one rank that owns it: both ranks
+    see the window fail (the finiteness flags travel with eq 47's sums, one reduction), halve it
+    down to dt_min together and stop with exit 1, the diagnostic and the last good state; the
+    windows before the NaN were accepted."""
+    env = subprocess_env()
+    env["SINTER_FIX_PATH"] = str(TOY)
+    out = tmp_path / "run"
+    args = [str(MPIRUN), "-np", "2", sys.executable, "-m", "coupler", "run", str(TOY / "in.toy"), "--out", str(out),
+            "--quiet", "-var", "nan_after", "0.012", "-var", "steps", "40"]
+    result = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1, result.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ranks"] == 2 and "a NaN or inf appeared" in summary["exit"]
+    assert (out / "last_good.restart").exists()
+    times = [float(row["time"]) for row in csv.DictReader(open(out / "coupling.csv"))]
+    # windows of 0.005 s to 0.010 s, then halved ones up to 0.012 s (a NaN only after it)
+    assert times[:2] == pytest.approx([0.005, 0.010], abs=1e-12) and 0.010 < max(times) <= 0.012 + 1e-12

@@ -1,7 +1,7 @@
 """A toy sinter fix that lives in tests/ only (found through SINTER_FIX_PATH): everything the
 coupler learns about it is declared here, no other file names it.
 
-``fix ID group sinter/toy target C rate R contraction Q [spread yes|no]``
+``fix ID group sinter/toy target C rate R contraction Q [spread yes|no] [nan_after T]``
 
 Field ``d_toy``: in every stagger iteration of a window ending at time t it contracts towards the
 moving fixed point c_i(t) = C tag_i + R t,
@@ -12,7 +12,8 @@ so over a window u^K - c = q^K (u^L - c) exactly and the stagger's measure of eq
 form w_K = q^{K-1} (1 - q) / (1 - q^K) for one q. With ``spread yes`` the factors differ per atom,
 q_i = Q (+-1) (1 + tag_i mod 4) / 4 (eight values of both signs): a stiff fixed point for a single
 relaxation factor. It declares feeds_mechanics so that the stagger iterates (its mechanics input
-never changes, so LAMMPS runs once per window).
+never changes, so LAMMPS runs once per window). ``nan_after T``: from time T on, the atom with
+tag 1 gets a NaN in every iteration (a numerical failure on the one rank that owns it).
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ class ToyParams:
     rate: float = 0.0
     contraction: float = 0.1
     spread: bool = False
+    nan_after: float = 1e300
 
     def validate(self, kw) -> None:
         if not -1.0 < self.contraction < 1.0:
@@ -49,13 +51,13 @@ class ToyFix(SinterFix):
     post_fields = (api.PostField("toy", "toy", "toy field u"),)
     outputs = (api.Output("toy_updates"),)
     global_vector = (api.Global("toy_mean", "toy", "mean of the toy field"),)
-    keyword_units = (("target", "U", "1"), ("rate", "R", "1"), ("contraction", "C", "1"))
+    keyword_units = (("target", "U", "1"), ("rate", "R", "1"), ("contraction", "C", "1"), ("nan_after", "T", "time"))
 
     def parse(self, kw) -> None:
         p = self.params
         while kw.more():
             word = kw.keyword()
-            if word in ("target", "rate", "contraction"):
+            if word in ("target", "rate", "contraction", "nan_after"):
                 setattr(p, word, kw.float(word))
             elif word == "spread":
                 p.spread = kw.choice("spread", ("yes", "no")) == "yes"
@@ -84,6 +86,8 @@ class ToyFix(SinterFix):
         c = self.fixed_point(tags, eng.time)
         u = eng.field("toy")
         u[...] = c + self.factors(eng.tags()) * (u - c)
+        if eng.time > self.params.nan_after:
+            u[eng.tags() == 1] = np.nan
         self.updates += 1
 
     def mechanics_inputs(self):
