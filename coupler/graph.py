@@ -62,7 +62,7 @@ class LocalGraph:
         Wall fix ID -> the own atoms touching it.
     comm : mpi4py.MPI.Comm
         The run's communicator.
-    exchange : coupler.engine.FieldComm
+    exchange : coupler.field_comm.FieldComm
         The ghost exchange.
     """
 
@@ -164,13 +164,13 @@ class LocalGraph:
     def compiled_pcg(self, w, free, extra, diagonal, b, x0, rtol: float, maxiter: int,
                      preconditioner: str = "jacobi", omega: float = 1.0):
         """Preconditioned CG of (diag(extra) + L)_FF x = b on own rows in the plugin's C++
-        (collective): coupler.engine.FieldComm.pcg, whose parameters these are. Its reductions
+        (collective): coupler.field_comm.FieldComm.pcg, whose parameters these are. Its reductions
         are counted with this graph's; the last call's statistics are kept in ``last_pcg``.
 
         Parameters
         ----------
         w, free, extra, diagonal, b, x0, rtol, maxiter, preconditioner, omega
-            As coupler.engine.FieldComm.pcg.
+            As coupler.field_comm.FieldComm.pcg.
 
         Returns
         -------

@@ -80,7 +80,7 @@ def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarr
     otherwise in numpy/scipy (:func:`_cluster_max_numpy`, the same passes). With ``memo`` (a dict
     the caller keeps), the last answer is reused when no rank's contacts, slots or values changed
     (one reduction to agree on it); a graph whose topology the exchange numbers
-    (coupler.engine.FieldComm.topology_of) is compared by that number, the connected contacts
+    (coupler.field_comm.FieldComm.topology_of) is compared by that number, the connected contacts
     and the values, with no pass over its pairs.
 
     Parameters

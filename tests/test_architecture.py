@@ -136,10 +136,24 @@ def test_only_the_engine_touches_the_lammps_object():
     assert not users, users
 
 
+def test_only_the_engine_makes_the_plugins_field_comm():
+    """coupler/field_comm.py holds LAMMPS's C handle: the engine alone constructs it and imports
+    it, so every call into LAMMPS still starts at the one gate (Engine.field_comm)."""
+    importers = sorted(name for name, deps in import_graph().items()
+                       if "coupler.field_comm" in deps and name != "coupler.engine")
+    makers = [f"{p.relative_to(REPO)}:{k}" for folder in CODE_DIRS for p in (REPO / folder).rglob("*.py")
+              for k, line in enumerate(p.read_text().splitlines(), start=1)
+              if "FieldComm(" in line and p != REPO / "coupler" / "engine.py" and "class FieldComm" not in line]
+    assert not importers and not makers, (importers, makers)
+
+
 # Modules allowed above ~500 lines, each with its reason.
 LONG_MODULES: dict[str, str] = {
     "coupler/engine.py": "the one gate to LAMMPS (only it may hold the LAMMPS object): one class for every "
-                         "LAMMPS access, a quarter of it numpydoc; a second module would be a second gate",
+                         "LAMMPS access, a quarter of it numpydoc (the plugin's ctypes calls are coupler/field_comm.py, "
+                         "which only the engine makes)",
+    "coupler/field_comm.py": "one ctypes binding per C entry point of the plugin's fix SINTER/COMM and field "
+                             "kernels, each with its numpydoc (units, collectives); split off coupler/engine.py",
     "coupler/interpreter.py": "347 lines of code; the rest (216) are docstrings, numpydoc Parameters/Returns on "
                               "every command handler (issue 21 item 6)",
     "coupler/post/analyses.py": "331 lines of code; the rest (210) are docstrings, numpydoc Parameters on every "

@@ -401,7 +401,7 @@ extern "C" int sinter_contacts_slots_same(void *handle, const char *id)
 
 /* ---- the whole preconditioned CG of a distributed field solve, compiled ---------------------
    sinter_pcg: Jacobi, stats[0..2] only (the kernels' entry, sinter_kernels.h);
-   sinter_pcg_preconditioned: any preconditioner, stats[0..9] (coupler/engine.py FieldComm.pcg).
+   sinter_pcg_preconditioned: any preconditioner, stats[0..9] (coupler/field_comm.py FieldComm.pcg).
    The same algorithm as fixes/distributed.py pcg (one product, i.e. one forward and one reverse
    exchange, and two reductions per iteration: p.Ap, then r.z and r.r together), so a solve costs
    no Python per iteration. The operator is (diag(extra) + L)_FF: x zero outside the free own

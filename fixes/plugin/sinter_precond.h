@@ -85,7 +85,7 @@ class LocalPreconditioner {
  public:
   /* Build from this rank's contacts (ci own, cj own or ghost slot, weights w), the free mask of
      the nlocal own rows and their full diagonal. pattern_key: a number that is the same only
-     for the same contacts (coupler/engine.py FieldComm.topology), or -1 (unknown); the pattern
+     for the same contacts (coupler/field_comm.py FieldComm.topology), or -1 (unknown); the pattern
      and row order are reused when it, the contact count and the free mask equal the last
      build's, else rebuilt. Returns the number of pivots that had to be reset
      (see MIC0), or -1 for an unknown kind. */
