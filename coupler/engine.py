@@ -225,7 +225,7 @@ class Engine:
         self._views.clear()
         self._state.clear()
         if "f_" in line or "$" in line:
-            self._note_references(line)
+            self.note_references(line)
         self._commanding += 1
         try:
             self._lmp.command(line)
@@ -252,8 +252,16 @@ class Engine:
         elif unfix and unfix.group(1) in self._plugin_walls:
             self._plugin_walls.remove(unfix.group(1))
 
-    def _note_references(self, line: str) -> None:
-        """Keep what ``line`` could name of a fix's global values (see :meth:`fix_reference_possible`)."""
+    def note_references(self, line: str) -> None:
+        """Keep what ``line`` could name of a fix's global values (see :meth:`fix_reference_possible`):
+        every command does on its way to LAMMPS; a command the coupler carries out itself and
+        LAMMPS evaluates later (fix print's text, a dump's columns) is noted by its caller.
+
+        Parameters
+        ----------
+        line : str
+            A command, as the script gives it.
+        """
         self._fix_names.update(_FIX_NAME.findall(line))
         if "$" in line and _ASSEMBLED.search(line):
             self._assembled_names = True

@@ -343,6 +343,9 @@ class Interpreter:
             Whether the command was a dump, dump_modify, undump, fix print or its unfix.
         """
         raw = split_words(cmd.text, cmd.where)
+        # (LAMMPS evaluates these later, in the coupler's own print and write_dump commands: an
+        # f_ID of a sinter fix among them keeps its values published, coupler/lammps_view.py)
+        self.engine.note_references(cmd.text)
         if len(raw) >= 6 and raw[0] == "fix" and raw[3] == "print":
             # the printed text is substituted when each line is written, not now
             words = [w if k == 5 else self.expand(Command(w, cmd.where)) for k, w in enumerate(raw)]

@@ -53,3 +53,25 @@ def test_unread_global_outputs_hold_the_run_end_after_it(tmp_path):
     assert iterations == float(rows[-1]["iterations"])
     assert theta_mean == pytest.approx(float(rows[-1]["theta_mean"]), rel=1e-14)
     assert np.isfinite(float(words[4]))
+
+
+def test_global_outputs_in_a_fix_print_stay_published(tmp_path):
+    """fix print is carried out by the coupler (its text reaches LAMMPS only in the print of each
+    output step), and its f_ID still reads the accepted state's values from the first line on:
+    f_stagger[3] (windows) is coupling.csv's row count at every printed step, f_heat[1] its mean
+    temperature (the initial 300 K at the set-up's line)."""
+    text = (REPO / "tests" / "inputs" / "in.coupled_smoke").read_text().replace(
+        "run             20", 'fix counts all print 5 "$(step) $(f_stagger[3]) $(f_heat[1]:%.15g)" file counts.txt '
+                              "screen no\nrun             20")
+    (tmp_path / "in.printed").write_text(text)
+    result = run_sinter(tmp_path / "in.printed", "--out", tmp_path / "out", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    with open(tmp_path / "out" / "coupling.csv") as handle:
+        rows = {int(r["step"]): r for r in csv.DictReader(handle)}
+    printed = [line.split() for line in (tmp_path / "out" / "counts.txt").read_text().splitlines()
+               if line and not line.startswith("#")]
+    assert [int(p[0]) for p in printed] == [0, 5, 10, 15, 20]
+    for step, windows, theta_mean in printed:
+        assert float(windows) == sum(1 for s in rows if s <= int(step))
+        expected = float(rows[int(step)]["theta_mean"]) if int(step) in rows else 300.0
+        assert float(theta_mean) == pytest.approx(expected, rel=1e-14)
