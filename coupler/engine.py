@@ -177,6 +177,7 @@ class Engine:
         self._fix_names: set[str] = set()   # NAME of every f_NAME in a command
         self._assembled_names = False       # a command may assemble a name by substitution
         self._reference_answer = None
+        self.note_references(" ".join(map(str, args)))   # -var NAME VALUE: a value may name f_ID
         # the coupled run's output gate (fixes/plugin/outputs.py OutputGate) while it is closed,
         # and the run's first and last step for LAMMPS's time-dependent fixes (run ... start/stop)
         self._gate = None

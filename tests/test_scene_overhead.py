@@ -34,6 +34,15 @@ def test_global_reads_are_found_in_the_commands(commands, possible):
         assert eng.fix_reference_possible(["heat", "stagger"]) is possible
 
 
+def test_a_command_line_variable_can_name_a_global():
+    """``-var x f_heat[1]`` (LAMMPS's command line, no command) and then ``${x}`` in a command."""
+    with Engine(args=["-var", "x", "f_heat[1]"]) as eng:
+        eng.command("variable y equal 1.0")
+        assert eng.fix_reference_possible(["heat"])
+    with Engine(args=["-var", "x", "2.0"]) as eng:
+        assert not eng.fix_reference_possible(["heat"])
+
+
 def test_unread_global_outputs_hold_the_run_end_after_it(tmp_path):
     """A coupled run whose commands never read f_ID publishes them once, at its end: a print
     after the run reads the last accepted window's values, as coupling.csv records them
