@@ -393,7 +393,11 @@ class SinterFix:
     def new_atoms(self, ctx, tags) -> None:
         """Atoms this fix has not seen appeared (create_atoms between runs, fix pour or fix
         deposit): give them the fields' initial values and grow what is kept by atom tag.
-        Collective (every rank gets the same ``tags``).
+        Collective (every rank gets the same ``tags``). The default: its ``fields`` start at 0
+        in them (no current, no Joule heat before the next solve). Never leave them as they
+        are: LAMMPS leaves a created atom's custom properties at whatever its memory slot held,
+        on more than one rank a ghost atom's values (a deposited atom then took a neighbour's
+        Joule heat into its first heat solve on 2 ranks, none on 1).
 
         Parameters
         ----------
@@ -402,6 +406,13 @@ class SinterFix:
         tags : ndarray of int
             The new atoms' IDs, sorted, on every rank.
         """
+        if self.fields:
+            import numpy as np
+
+            eng = ctx.engine
+            fresh = np.isin(eng.tags(), tags)
+            for name in self.fields:
+                eng.field(name)[fresh] = 0.0
 
     def summary(self) -> dict:
         """Totals this fix adds to summary.json.

@@ -69,6 +69,15 @@ def row_sum(g, values_i, values_j=None) -> np.ndarray:
     return g.fold(g.contact_sum(values_i, values_j))
 
 
+def _per_atom_columns(values, nlocal: int) -> np.ndarray:
+    """``values`` as a float copy of shape (nlocal, k); a rank without atoms keeps its k columns
+    (reshape(0, -1) cannot infer them, and every rank must exchange the same k)."""
+    values = np.array(values, dtype=float)
+    if values.ndim == 2 and values.shape[0] == nlocal:
+        return values
+    return values.reshape(nlocal, -1) if nlocal else values.reshape(0, 1)
+
+
 def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarray:
     """For every own atom, the maximum of ``values`` over its contact cluster (edges where
     ``connected_edge``), over all ranks (collective).
@@ -96,7 +105,7 @@ def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarr
     -------
     ndarray, shape (nlocal, k)
     """
-    values = np.array(values, dtype=float).reshape(g.nlocal, -1)
+    values = _per_atom_columns(values, g.nlocal)
     if memo is not None:
         connected_edge = np.asarray(connected_edge, dtype=bool)
         exchange = getattr(g, "exchange", None)
@@ -123,7 +132,7 @@ def cluster_max(g, connected_edge, values, memo: dict | None = None) -> np.ndarr
 
 def _cluster_max_numpy(g, connected_edge, values) -> np.ndarray:
     """:func:`cluster_max` without its memo in numpy/scipy (the compiled search's reference)."""
-    values = np.array(values, dtype=float).reshape(g.nlocal, -1)
+    values = _per_atom_columns(values, g.nlocal)
     if hasattr(g, "components"):   # the plugin's union-find
         count, label = g.components(connected_edge)
     else:

@@ -460,8 +460,11 @@ def test_deposit_on_two_ranks_as_on_one(tmp_path):
     Two defects broke it: pair granular/soften left the radii fix deposit (and pour) will insert
     out of its cutoff, so a run begun on an empty box had no ghost atoms and the deposited atoms
     did not touch across the rank boundary; and an atom LAMMPS creates inside a pass took the
-    stiffness factor its slot held (a ghost's on 2 ranks, 0 on 1) until the window's end.
-    1e-9: the contacts' sums run in another order on 2 ranks (measured: bitwise equal)."""
+    stiffness factor its slot held (a ghost's on 2 ranks, 0 on 1) until the window's end. The
+    floor is an electrode too: the current's cluster search failed on a rank owning no atom,
+    and a deposited atom took its slot's stale Joule heat (a ghost's on 2 ranks) into its first
+    heat solve. 1e-9: the contacts' sums and the current's CG may run in another order on 2
+    ranks (measured: bitwise equal)."""
     import subprocess
     import sys
 
@@ -477,10 +480,10 @@ def test_deposit_on_two_ranks_as_on_one(tmp_path):
         assert result.returncode == 0, result.stderr
         finals[ranks] = np.loadtxt(tmp_path / f"out{ranks}" / "final.dump", skiprows=9)
     one, two = finals[1], finals[2]
-    assert one.shape == (30, 9) and one[:, 0].tolist() == list(range(1, 31))
+    assert one.shape == (30, 10) and one[:, 0].tolist() == list(range(1, 31))
     # the scene does what it is for: atoms on both sides of the cut, heated through contacts
     assert (one[:, 1] < 5).sum() >= 5 and (one[:, 1] > 5).sum() >= 5
-    assert (one[:, 7] > 300.0).sum() >= 10 and one[:, 8].min() < 0.75
+    assert (one[:, 7] > 300.0).sum() >= 10 and one[:, 8].min() < 0.75 and (one[:, 9] > 0).sum() >= 10
     np.testing.assert_allclose(two, one, rtol=1e-9, atol=1e-12)
 
 
