@@ -279,7 +279,7 @@ def run(out_dir: pathlib.Path, quick: bool = False) -> dict:
     plain = write_bed_script(work / "in.bed_none", n, "none", STEPS, platen_speed=PLATEN_SPEED)
     # the bonds' ghost cutoff as sinter/bond asks for it (2 R (1 + rupture), which LAMMPS's
     # default ghost cutoff covers): the plain and the coupled script then share their
-    # comm_modify line (the coupling bench's generous 0.5 m holds 47% more ghost atoms than owned)
+    # comm_modify line (the coupling bench's default, the scenes' rule 0.173 m, would hold a few more)
     coupled = write_bed_script(work / "in.bed_all", n, "all", STEPS, platen_speed=PLATEN_SPEED,
                                bond_ghost_cutoff=None)
     lmp, lmp_env = lmp_command(plain)
