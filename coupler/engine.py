@@ -97,6 +97,10 @@ class Checkpoint:
     fresh : bool
         Whether LAMMPS's set-up ran just before it was taken (``Engine.checkpoint(fresh=True)``),
         so that :meth:`Engine.restore` repeats that set-up.
+    tallies : ndarray or None
+        The pair style's energy and virial tallies of ``step`` (FieldComm.tallies), put back by
+        :meth:`Engine.restore` so that a pass after it needs no set-up for a thermo line with pe
+        or press; None when the plugin cannot say all the thermo reads.
     """
 
     step: int
@@ -106,6 +110,7 @@ class Checkpoint:
     arrays: dict = field(default_factory=dict)
     serial: int = 0     # the plugin's C++ contact state holds the latest checkpoint only
     fresh: bool = False
+    tallies: np.ndarray | None = None
 
 
 @dataclass
@@ -185,10 +190,14 @@ class Engine:
         self.pass_statistics = False
         self.run_bounds: tuple[int, int] | None = None
         # the thermo line needs energy or virial tallies (LAMMPS's default style: pe, press): a
-        # run with pre no right after a restore fails in its set-up line (see run); learnt at the
-        # first failure, forgotten when the script changes its thermo
+        # run with pre no right after a restore fails in its set-up line (see run) unless the
+        # restore put the checkpoint's tallies back (restore; fixes/plugin/sinter_tallies.cpp);
+        # learnt at the first failure, forgotten when the script changes its thermo
         self._thermo_tallies = False
         self._tallies_void = False   # reset_timestep of a restore since the last set-up
+        # set-ups run only because a pass after a restore needed the energy/virial tallies
+        # (a thermo line with pe or press, and a checkpoint without saved tallies): counted
+        self.setups_for_tallies = 0
 
     # ---- lifetime -------------------------------------------------------------------
     def __enter__(self) -> "Engine":
@@ -378,16 +387,19 @@ class Engine:
             self.setup()
             pre = False
         elif not pre and self._tallies_void and self._thermo_tallies:
+            self.setups_for_tallies += 1
             self._setup_keeping_forces()   # what the failure below would lead to, without it
         try:
             self.command(f"run {int(nsteps)} pre {'yes' if pre else 'no'} post {post}{span}")
         except LammpsError as err:
             # after restore(), reset_timestep has voided LAMMPS's energy and virial tallies: a
             # run with pre no fails in its set-up thermo line (before any step) when thermo
-            # prints pe or press
+            # prints pe or press and the checkpoint kept no tallies (a KSpace, bonded styles, a
+            # fix's energy or virial in the thermo: Checkpoint.tallies None)
             if pre or self._restored is None or "was not tallied on needed timestep" not in str(err):
                 raise
             self._thermo_tallies = True
+            self.setups_for_tallies += 1
             self._setup_keeping_forces()
             self.command(f"run {int(nsteps)} pre no post {post}{span}")
         self._restored = None
@@ -848,6 +860,8 @@ class Engine:
         for name in tuple(self._fields) + tuple(extra_fields):
             cp.arrays["d_" + name] = self.field(name)[order]
         self._contact_state("save")
+        comm = getattr(self, "_field_comm", None)
+        cp.tallies = comm.tallies() if comm is not None else None
         return cp
 
     def _contact_state_fixes(self) -> list[str]:
@@ -870,8 +884,10 @@ class Engine:
         custom fields too, unless ``fields`` is False). Collective.
 
         When an atom changed rank since the checkpoint (or ``cp`` is fresh) LAMMPS's set-up
-        runs here, keeping the saved forces (see :meth:`_setup_keeping_forces`); the next run
-        needs no ``pre yes`` on account of the restore.
+        runs here, keeping the saved forces (see :meth:`_setup_keeping_forces`); else the
+        checkpoint's energy and virial tallies are put back (``Checkpoint.tallies``), so that a
+        thermo line with pe or press needs no set-up either. The next run needs no ``pre yes``
+        on account of the restore.
 
         Parameters
         ----------
@@ -896,6 +912,11 @@ class Engine:
             # next evaluates forces, so a neighbour-list rebuild at the re-run's first step
             # (positions moved back) loses no contact of the checkpoint
             self._contact_state("restore")
+            comm = getattr(self, "_field_comm", None)
+            if cp.tallies is not None and comm is not None and comm.tallies(cp.tallies) is not None:
+                # the step's energy and virial tallies are the checkpoint's again: a run with
+                # pre no computes the thermo line of this step (fixes/plugin/sinter_tallies.cpp)
+                self._tallies_void = False
 
     def _put_back(self, cp: Checkpoint, fields: bool = True, names=None) -> bool:
         """Write ``cp``'s arrays (all, or ``names``) to the atoms by tag; True if atoms moved rank."""

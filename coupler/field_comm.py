@@ -77,6 +77,9 @@ class FieldComm:
         self._contact_state = lib.sinter_contact_state
         self._contact_state.restype = ctypes.c_int
         self._contact_state.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.POINTER(ctypes.c_char_p)]
+        self._tallies_save, self._tallies_restore = lib.sinter_tallies_save, lib.sinter_tallies_restore
+        self._tallies_save.restype = self._tallies_restore.restype = ctypes.c_int
+        self._tallies_save.argtypes = self._tallies_restore.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
         self._bind_kernels(lib)
 
     def contact_state(self, action: str, fix_ids) -> None:
@@ -94,6 +97,30 @@ class FieldComm:
         ids = (ctypes.c_char_p * len(fix_ids))(*(f.encode() for f in fix_ids))
         if self._contact_state(self._handle, {"save": 0, "restore": 1}[action], len(fix_ids), ids) != 0:
             raise RuntimeError(f"contact state {action}: a fix of {list(fix_ids)} is missing or refused")
+
+    def tallies(self, saved: np.ndarray | None = None) -> np.ndarray | None:
+        """The pair style's energy and virial tallies of the current step, saved (``saved``
+        None) or put back with the step marked as tallied (fixes/plugin/sinter_tallies.cpp): what
+        LAMMPS's thermo line reads of a checkpoint's step, so a pass after its restore needs no
+        set-up. Rank-local; the answer (saved or not) is the same on every rank.
+
+        Parameters
+        ----------
+        saved : ndarray, optional
+            What an earlier call without it returned, to put back.
+
+        Returns
+        -------
+        ndarray or None
+            Saving: the 8 tallies (eng_vdwl, eng_coul, virial), or None if this step's forces
+            did not tally both or the thermo reads more than the pair style's tallies (KSpace,
+            bonded styles, fix_modify energy/virial yes). Putting back: ``saved``, or None if the
+            styles changed since (nothing put back).
+        """
+        if saved is None:
+            out = np.zeros(8)
+            return out if self._tallies_save(self._handle, out.ctypes.data) == 1 else None
+        return saved if self._tallies_restore(self._handle, saved.ctypes.data) == 0 else None
 
     def neighbor_state(self) -> int | None:
         """A 64-bit fingerprint of this rank's neighbour state: the pair style's list, the

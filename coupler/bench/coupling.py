@@ -177,9 +177,10 @@ def write_bed_script(path: pathlib.Path, n: int, effects: str, steps: int, plate
         lines.append(f"fix             glue all sinter/bond eps_star {BOND_EPS_STAR} K_b 1e5 p 2 soften soft")
     if effects != "none":
         lines.append(f"sinter/stagger  scheme fixed-point tol 5e-4 iterations 10 dt {timestep} dt_max {timestep}")
-    # the shipped scenes' kind of thermo line (in.zohdi2014: no energy or pressure keyword): LAMMPS's
-    # default style (pe, press) makes every pass after a restore a full ``run 0 pre yes`` set-up,
-    # for a line no one sees (coupler/engine.py run, docs/scaling.md sec. 5)
+    # the shipped scenes' kind of thermo line (in.zohdi2014: no energy or pressure keyword), kept
+    # for comparison with earlier rounds: LAMMPS's default style (pe, press) made every pass after a
+    # restore a full ``run 0 pre yes`` set-up until the checkpoints kept the energy and virial
+    # tallies (fixes/plugin/sinter_tallies.cpp, docs/scaling.md sec. 5); both now run alike
     lines += ["thermo_style    custom step time ke atoms", "thermo          1000", f"run             {steps}", ""]
     path.write_text("\n".join(lines))
     return path

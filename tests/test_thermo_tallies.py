@@ -1,0 +1,133 @@
+"""A thermo line with energy keywords (LAMMPS's default style: pe, press) and the passes after a
+restore (fixes/plugin/sinter_tallies.cpp, coupler/engine.py checkpoint/restore).
+
+``run N pre no`` computes the thermo line of its first step, and compute pe / pressure refuse
+when that step's forces tallied no energy / virial -- after reset_timestep they did not. The
+checkpoint now keeps the pair style's tallies of its step and the restore puts them back, so
+such a pass runs without LAMMPS's set-up, as it does for a thermo line without energy keywords.
+"""
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+from conftest import granular_lines
+from coupler import engine as engine_module
+from coupler import field_comm
+from coupler.engine import Engine, LammpsError
+
+LAMMPS_ROOT = pathlib.Path(__file__).resolve().parents[1] / "lammps_inputs"
+
+
+def _engine_with_plugin(extra=()) -> Engine:
+    """The tiny granular bed (tests/conftest.py) with LAMMPS's default thermo style ("one":
+    step temp epair emol etotal press), the plugin loaded and its field communication set up."""
+    from fixes.plugin import ensure_built, load_command
+
+    eng = Engine()
+    eng.commands(granular_lines(thermo="one") + list(extra))
+    eng.command("run 300")
+    path = ensure_built(eng.comm)
+    eng.command(load_command(path))
+    eng.field_comm(lambda: path)
+    eng.run(10, pre=True)
+    return eng
+
+
+def _by_tag(eng: Engine) -> dict:
+    order = np.argsort(eng.tags())
+    return {name: eng.atoms(name)[order].copy() for name in ("x", "v", "omega", "f")}
+
+
+def test_pass_after_restore_prints_the_checkpoints_thermo_without_a_set_up():
+    """After a restore, ``run 0 pre no`` computes the thermo line of the checkpoint's step: its
+    values (pe and press from the restored tallies) equal what LAMMPS computed at that step
+    when it was first reached, exactly; the re-run repeats the first run bitwise per atom id
+    and no set-up ran for it."""
+    with _engine_with_plugin() as eng:
+        cp = eng.checkpoint()
+        at_checkpoint = eng.thermo_now()
+        assert cp.tallies is not None and at_checkpoint["Press"] != 0.0   # the bed touches its walls
+        eng.run(20)
+        first = _by_tag(eng)
+        eng.restore(cp)
+        eng.run(0)                     # LAMMPS's thermo line of the restored step, nothing else
+        assert eng.thermo_now() == at_checkpoint
+        eng.run(20)
+        again = _by_tag(eng)
+        for name, values in first.items():
+            assert np.array_equal(again[name], values), name
+        assert eng.setups_for_tallies == 0
+
+
+def test_thermo_reading_a_fix_energy_still_sets_up(monkeypatch):
+    """A fix adding its energy to the thermo (fix_modify gravity energy yes) is more than the
+    pair style's tallies say: the checkpoint keeps none, and every pass after a restore sets
+    up (the first one learns it by LAMMPS's refusal, the later ones go straight there)."""
+    refused = []
+    command = engine_module.Engine.command
+
+    def counted(self, line):
+        try:
+            return command(self, line)
+        except LammpsError as err:
+            refused.append(str(err))
+            raise
+
+    monkeypatch.setattr(engine_module.Engine, "command", counted)
+    with _engine_with_plugin(["fix_modify gravity energy yes"]) as eng:
+        for _ in range(3):
+            cp = eng.checkpoint()
+            assert cp.tallies is None
+            eng.run(5)
+            eng.restore(cp)
+            eng.run(5)
+        assert eng.setups_for_tallies == 3
+        assert len(refused) == 1 and "was not tallied on needed timestep" in refused[0]
+
+
+def _scene_run(work: pathlib.Path, monkeypatch, saved: bool) -> tuple[dict, int]:
+    """in.bench_softbond (128 spheres, softening and bonds: two passes a window, LAMMPS's
+    default thermo style) with a full-precision dump; ``saved`` False: the checkpoints keep no
+    tallies (the former path: a set-up before every pass after a restore). Returns the output
+    files' lines (log.lammps without its timing lines, the run's folder named WORK) and the set-ups run for the tallies."""
+    from coupler.runner import Runner
+
+    work.mkdir()
+    script = work / "in.scene"
+    text = (LAMMPS_ROOT / "in.bench_softbond").read_text()
+    script.write_text(text.replace("thermo          100\n", "thermo          100\ndump frames all custom 75 "
+                                   "frames.dump id x y z vx vy vz fx fy fz d_temperature\n"
+                                   "dump_modify frames sort id format float %.17g\n"))
+    if not saved:
+        monkeypatch.setattr(field_comm.FieldComm, "tallies", lambda self, saved=None: None)
+    engines = []
+    init = engine_module.Engine.__init__
+
+    def kept(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        engines.append(self)
+
+    monkeypatch.setattr(engine_module.Engine, "__init__", kept)
+    variables = [["pour_time", "0.1"], ["compact_time", "0.2"]]
+    assert Runner(script, work / "run", variables=variables, quiet=True, progress=False).execute() == 0
+    monkeypatch.undo()
+    out = {}
+    for name in ("frames.dump", "coupling.csv", "log.lammps"):
+        lines = (work / "run" / name).read_text().splitlines()
+        out[name] = [line.replace(str(work), "WORK") for line in lines
+                     if not any(clock in line for clock in ("Loop time", "CPU = ", "Total wall time"))]
+    return out, engines[0].setups_for_tallies
+
+
+def test_default_thermo_scene_outputs_bitwise_with_one_set_up_per_run_less_per_pass(tmp_path, monkeypatch):
+    """The same default-thermo scene with and without the checkpoints' tallies: dumps (17
+    digits), coupling.csv and the thermo lines equal character for character, and the set-ups
+    for the tallies go from one per pass after a restore to none."""
+    former, former_setups = _scene_run(tmp_path / "former", monkeypatch, saved=False)
+    now, setups = _scene_run(tmp_path / "now", monkeypatch, saved=True)
+    assert former_setups >= 20 and setups == 0
+    assert any(line.split()[:2] == ["Step", "Temp"] for line in now["log.lammps"])   # the default style
+    for name in now:
+        assert now[name] == former[name], name
