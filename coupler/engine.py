@@ -395,7 +395,7 @@ class Engine:
             # after restore(), reset_timestep has voided LAMMPS's energy and virial tallies: a
             # run with pre no fails in its set-up thermo line (before any step) when thermo
             # prints pe or press and the checkpoint kept no tallies (a KSpace, bonded styles, a
-            # fix's energy or virial in the thermo: Checkpoint.tallies None)
+            # fix's energy or virial in the thermo, a compute pair: Checkpoint.tallies None)
             if pre or self._restored is None or "was not tallied on needed timestep" not in str(err):
                 raise
             self._thermo_tallies = True

@@ -114,8 +114,8 @@ class FieldComm:
         ndarray or None
             Saving: the 8 tallies (eng_vdwl, eng_coul, virial), or None if this step's forces
             did not tally both or the thermo reads more than the pair style's tallies (KSpace,
-            bonded styles, fix_modify energy/virial yes). Putting back: ``saved``, or None if the
-            styles changed since (nothing put back).
+            bonded styles, fix_modify energy/virial yes, a compute pair). Putting back:
+            ``saved``, or None if the styles changed since (nothing put back).
         """
         if saved is None:
             out = np.zeros(8)

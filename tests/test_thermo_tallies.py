@@ -11,6 +11,7 @@ from __future__ import annotations
 import pathlib
 
 import numpy as np
+import pytest
 
 from conftest import granular_lines
 from coupler import engine as engine_module
@@ -61,10 +62,14 @@ def test_pass_after_restore_prints_the_checkpoints_thermo_without_a_set_up():
         assert eng.setups_for_tallies == 0
 
 
-def test_thermo_reading_a_fix_energy_still_sets_up(monkeypatch):
-    """A fix adding its energy to the thermo (fix_modify gravity energy yes) is more than the
-    pair style's tallies say: the checkpoint keeps none, and every pass after a restore sets
-    up (the first one learns it by LAMMPS's refusal, the later ones go straight there)."""
+@pytest.mark.parametrize("extra", [["fix_modify gravity energy yes"],
+                                   ["compute pairs all pair granular", "thermo_style custom step pe c_pairs"]],
+                         ids=["fix-energy", "compute-pair"])
+def test_thermo_reading_more_than_the_pair_tallies_still_sets_up(monkeypatch, extra):
+    """A fix adding its energy to the thermo (fix_modify gravity energy yes), or a compute pair
+    (it reads a hybrid's sub-style), is more than the pair style's tallies say: the checkpoint
+    keeps none, and every pass after a restore sets up (the first one learns it by LAMMPS's
+    refusal, the later ones go straight there)."""
     refused = []
     command = engine_module.Engine.command
 
@@ -76,7 +81,7 @@ def test_thermo_reading_a_fix_energy_still_sets_up(monkeypatch):
             raise
 
     monkeypatch.setattr(engine_module.Engine, "command", counted)
-    with _engine_with_plugin(["fix_modify gravity energy yes"]) as eng:
+    with _engine_with_plugin(extra) as eng:
         for _ in range(3):
             cp = eng.checkpoint()
             assert cp.tallies is None

@@ -16,16 +16,20 @@
    dynamic state is that step's exactly (coupler/engine.py restore), so the thermo line of the
    pass's first step shows the checkpoint's own values. Only when that is all they read: no
    KSpace, no bonded styles (atom->molecular), no fix adding energy or virial to the thermo
-   (fix_modify energy/virial yes), and the tallies saved at a step whose forces tallied both;
+   (fix_modify energy/virial yes), no computes of energy or pressure but compute pe and compute
+   pressure (compute pair reads a hybrid's sub-style), and the tallies saved at a step whose forces tallied both;
    otherwise sinter_tallies_save answers 0 and the engine keeps the set-up. */
 
 #include "atom.h"
+#include "compute.h"
 #include "fix.h"
 #include "force.h"
 #include "lammps.h"
 #include "modify.h"
 #include "pair.h"
 #include "update.h"
+
+#include <cstring>
 
 using namespace LAMMPS_NS;
 
@@ -35,6 +39,12 @@ bool tallies_complete(LAMMPS *lmp)
   if (!lmp->force->pair || lmp->force->kspace || lmp->atom->molecular) return false;
   for (Fix *fix : lmp->modify->get_fix_list())
     if ((fix->energy_global_flag && fix->thermo_energy) || (fix->virial_global_flag && fix->thermo_virial))
+      return false;
+  // the computes that check the tallies read no more than the pair style's totals: compute pe
+  // and compute pressure only (compute pair reads a hybrid's sub-style and its extra terms)
+  for (Compute *compute : lmp->modify->get_compute_list())
+    if ((compute->peflag && strcmp(compute->style, "pe") != 0) ||
+        (compute->pressflag && strcmp(compute->style, "pressure") != 0))
       return false;
   return true;
 }
