@@ -4,7 +4,6 @@ when a command can read them, and still hold the last accepted state's values af
 the checkpoint, restore and mechanics-input fingerprint share one sort of the local tags."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
@@ -74,8 +73,7 @@ def test_global_outputs_in_a_fix_print_stay_published(tmp_path):
     (tmp_path / "in.printed").write_text(text)
     result = run_sinter(tmp_path / "in.printed", "--out", tmp_path / "out", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
-    with open(tmp_path / "out" / "coupling.csv") as handle:
-        rows = {int(r["step"]): r for r in csv.DictReader(handle)}
+    rows = {int(r["step"]): r for r in read_coupling_rows(tmp_path / "out" / "coupling.csv")}
     printed = [line.split() for line in (tmp_path / "out" / "counts.txt").read_text().splitlines()
                if line and not line.startswith("#")]
     assert [int(p[0]) for p in printed] == [0, 5, 10, 15, 20]
