@@ -8,12 +8,15 @@ such a pass runs without LAMMPS's set-up, as it does for a thermo line without e
 """
 from __future__ import annotations
 
+import json
 import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from conftest import granular_lines
+from conftest import MPIRUN, granular_lines, subprocess_env
 from coupler import engine as engine_module
 from coupler import field_comm
 from coupler.engine import Engine, LammpsError
@@ -92,6 +95,19 @@ def test_thermo_reading_more_than_the_pair_tallies_still_sets_up(monkeypatch, ex
         assert len(refused) == 1 and "was not tallied on needed timestep" in refused[0]
 
 
+def _scene_script(work: pathlib.Path) -> pathlib.Path:
+    """in.bench_softbond with a full-precision dump every 75 steps, written into ``work``."""
+    script = work / "in.scene"
+    text = (LAMMPS_ROOT / "in.bench_softbond").read_text()
+    script.write_text(text.replace("thermo          100\n", "thermo          100\ndump frames all custom 75 "
+                                   "frames.dump id x y z vx vy vz fx fy fz d_temperature\n"
+                                   "dump_modify frames sort id format float %.17g\n"))
+    return script
+
+
+SCENE_VARIABLES = [["pour_time", "0.1"], ["compact_time", "0.2"]]
+
+
 def _scene_run(work: pathlib.Path, monkeypatch, saved: bool) -> tuple[dict, int]:
     """in.bench_softbond (128 spheres, softening and bonds: two passes a window, LAMMPS's
     default thermo style) with a full-precision dump; ``saved`` False: the checkpoints keep no
@@ -100,11 +116,7 @@ def _scene_run(work: pathlib.Path, monkeypatch, saved: bool) -> tuple[dict, int]
     from coupler.runner import Runner
 
     work.mkdir()
-    script = work / "in.scene"
-    text = (LAMMPS_ROOT / "in.bench_softbond").read_text()
-    script.write_text(text.replace("thermo          100\n", "thermo          100\ndump frames all custom 75 "
-                                   "frames.dump id x y z vx vy vz fx fy fz d_temperature\n"
-                                   "dump_modify frames sort id format float %.17g\n"))
+    script = _scene_script(work)
     if not saved:
         monkeypatch.setattr(field_comm.FieldComm, "tallies", lambda self, saved=None: None)
     engines = []
@@ -115,8 +127,7 @@ def _scene_run(work: pathlib.Path, monkeypatch, saved: bool) -> tuple[dict, int]
         engines.append(self)
 
     monkeypatch.setattr(engine_module.Engine, "__init__", kept)
-    variables = [["pour_time", "0.1"], ["compact_time", "0.2"]]
-    assert Runner(script, work / "run", variables=variables, quiet=True, progress=False).execute() == 0
+    assert Runner(script, work / "run", variables=SCENE_VARIABLES, quiet=True, progress=False).execute() == 0
     monkeypatch.undo()
     out = {}
     for name in ("frames.dump", "coupling.csv", "log.lammps"):
@@ -136,3 +147,67 @@ def test_default_thermo_scene_outputs_bitwise_with_one_set_up_per_run_less_per_p
     assert any(line.split()[:2] == ["Step", "Temp"] for line in now["log.lammps"])   # the default style
     for name in now:
         assert now[name] == former[name], name
+
+
+def _frames(path: pathlib.Path) -> np.ndarray:
+    """The dump's atom rows (id x y z vx vy vz fx fy fz temperature), all frames, in file order."""
+    rows = [line.split() for line in path.read_text().splitlines()]
+    return np.array([row for row in rows if len(row) == 11 and row[0].isdigit()], dtype=float)
+
+
+def test_two_ranks_run_the_default_thermo_scene_without_set_ups_for_the_tallies(tmp_path):
+    """The scene on 2 ranks (processors 2 1 1): no set-up for the tallies on either rank, and
+    the dumps agree per atom id with the former path's (a set-up before every pass after a
+    restore) to 1e-9 of each quantity's scale: the former set-up re-sorted the atoms and
+    rebuilt the lists, so the force sums' order may differ (round-off, grown over 60 windows;
+    here the dumps are bitwise equal, a longer run of it differed in a few last digits of
+    coupling.csv), and 1e-9 is issue 16's tolerance for 1 vs 2 ranks."""
+    out = tmp_path / "mpi.json"
+    proc = subprocess.run([str(MPIRUN), "-np", "2", sys.executable, __file__, "--mpi", str(tmp_path)],
+                          env=subprocess_env(), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads(out.read_text())
+    assert result["former"] == [result["former"][0]] * 2 and result["former"][0] >= 20
+    assert result["now"] == [0, 0]
+    former, now = _frames(tmp_path / "former" / "frames.dump"), _frames(tmp_path / "now" / "frames.dump")
+    assert np.array_equal(former[:, 0], now[:, 0])   # the same atoms, frames and order (sort id)
+    for columns in (slice(1, 4), slice(4, 7), slice(7, 10), slice(10, 11)):
+        scale = np.abs(former[:, columns]).max()
+        assert np.abs(now[:, columns] - former[:, columns]).max() <= 1e-9 * scale, columns
+
+
+def _mpi_main(folder: pathlib.Path) -> None:
+    """Under mpirun: the scene on 2 ranks without (former) and with (now) the checkpoints'
+    tallies; rank 0 writes each run's set-ups for the tallies per rank to folder/mpi.json."""
+    from mpi4py import MPI
+
+    from coupler.runner import Runner
+
+    comm = MPI.COMM_WORLD
+    script = folder / "in.scene"
+    if comm.Get_rank() == 0:
+        text = _scene_script(folder).read_text()
+        script.write_text(text.replace("units           si", "units           si\nprocessors      2 1 1"))
+    comm.Barrier()
+    saving, result = field_comm.FieldComm.tallies, {}
+    init = engine_module.Engine.__init__
+    for name in ("former", "now"):
+        field_comm.FieldComm.tallies = saving if name == "now" else (lambda self, saved=None: None)
+        engines = []
+
+        def kept(self, *args, **kwargs):
+            init(self, *args, **kwargs)
+            engines.append(self)
+
+        engine_module.Engine.__init__ = kept
+        runner = Runner(script, folder / name, variables=SCENE_VARIABLES, comm=comm, quiet=True, progress=False)
+        if runner.execute() != 0:
+            comm.Abort(1)
+        engine_module.Engine.__init__ = init
+        result[name] = comm.allgather(engines[0].setups_for_tallies)
+    if comm.Get_rank() == 0:
+        (folder / "mpi.json").write_text(json.dumps(result))
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["--mpi"]:
+    _mpi_main(pathlib.Path(sys.argv[2]))
