@@ -499,11 +499,8 @@ class Stagger(LammpsView):
         summary["lammps_steps"] = self.engine.step
         summary.update(lammps_steps_run=self.lammps_steps, lammps_passes=self.lammps_passes,
                        inferred_iterations=self.inferred_iterations, cycle_inferred_iterations=self.cycle_iterations,
-                       coupled_steps_accepted=self.coupled_steps_accepted, coupled_run_seconds=round(self.coupled_seconds, 6))
-        if self.engine.setups_for_tallies:
-            # passes after a restore that ran LAMMPS's full set-up for the thermo line's energy or
-            # virial (docs/lammps_users.md sec. 1): what such a thermo line costs this run
-            summary["setups_for_thermo"] = self.engine.setups_for_tallies
+                       coupled_steps_accepted=self.coupled_steps_accepted, coupled_run_seconds=round(self.coupled_seconds, 6),
+                       setups_for_thermo=self.engine.setups_for_tallies)   # docs/lammps_users.md sec. 1
         if self.replays:
             summary["replayed_windows"] = self.replays
             summary["replay_max_deviation"] = self.replay_deviation

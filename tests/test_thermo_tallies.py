@@ -130,7 +130,7 @@ def _scene_run(work: pathlib.Path, monkeypatch, saved: bool) -> tuple[dict, int]
     assert Runner(script, work / "run", variables=SCENE_VARIABLES, quiet=True, progress=False).execute() == 0
     monkeypatch.undo()
     summary = json.loads((work / "run" / "summary.json").read_text())
-    assert summary.get("setups_for_thermo", 0) == engines[0].setups_for_tallies
+    assert summary["setups_for_thermo"] == engines[0].setups_for_tallies
     out = {}
     for name in ("frames.dump", "coupling.csv", "log.lammps"):
         lines = (work / "run" / name).read_text().splitlines()
