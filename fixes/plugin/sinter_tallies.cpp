@@ -17,8 +17,8 @@
    pass's first step shows the checkpoint's own values. Only when that is all they read: no
    KSpace, no bonded styles (atom->molecular), no fix adding energy or virial to the thermo
    (fix_modify energy/virial yes), no computes of energy or pressure but compute pe and compute
-   pressure (compute pair reads a hybrid's sub-style), and the tallies saved at a step whose forces tallied both;
-   otherwise sinter_tallies_save answers 0 and the engine keeps the set-up. */
+   pressure (compute pair reads a hybrid's sub-style), and the tallies saved at a step whose
+   forces tallied both; otherwise sinter_tallies_save answers 0 and the engine keeps the set-up. */
 
 #include "atom.h"
 #include "compute.h"
