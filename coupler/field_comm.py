@@ -9,6 +9,7 @@ LAMMPS instance's C handle, never the LAMMPS object, so the engine stays the one
 from __future__ import annotations
 
 import itertools
+import weakref
 
 import numpy as np
 
@@ -30,6 +31,10 @@ class FieldComm:
     library : str
         The plugin library's path.
     """
+
+    #: how the compiled kernels and CG exchange ghost values (fixes/plugin/sinter_kernels.h):
+    #: decided per graph by :meth:`exchange_mode`, the same on every rank
+    EXCHANGE_MODES = {"none": 0, "direct": 1, "lammps": 2}
 
     def __init__(self, handle, library: str):
         import ctypes
@@ -54,12 +59,17 @@ class FieldComm:
         self._contact_buffers: dict[str, np.ndarray] = {}   # contacts' arrays, reused when free (_free_buffer)
         # the last topology's index arrays (read-only) and its number (see contacts())
         self._pairs, self.topology = None, None
+        # the direct halo: how many were built (one per contacts() call, on every rank alike) and
+        # whether the last one was built on every rank (the plugin agrees it): a graph of the
+        # last call's contacts may use it (exchange_mode)
+        self.halo_generation, self.halo_built = 0, False
+        self._reach_memo = None   # exchange_mode's: (weakref to a graph's j, its sizes, whether j reaches a ghost)
         self._pcg = lib.sinter_pcg_preconditioned
         self._pcg.restype = ctypes.c_int
         self._pcg.argtypes = ([ctypes.c_void_p, ctypes.c_char_p, ctypes.c_long] + [ctypes.c_void_p] * 3
                               + [ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 5
                               + [ctypes.c_double, ctypes.c_long, ctypes.c_int, ctypes.c_double, ctypes.c_long]
-                              + [ctypes.c_void_p, ctypes.c_void_p])
+                              + [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p])
         self._components = lib.sinter_components
         self._components.restype = ctypes.c_long
         self._components.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 3 + [ctypes.c_long, ctypes.c_void_p]
@@ -180,7 +190,8 @@ class FieldComm:
         i, j = i[:n], j[:n]
         # the compiled CG's direct halo for these partners (collective: once per call on every
         # rank, whichever rank needed a second pass above)
-        self._halo(self._handle, self._id, j.ctypes.data, n)
+        self.halo_built = self._halo(self._handle, self._id, j.ctypes.data, n) == 1
+        self.halo_generation += 1
         kept = self._pairs
         if (kept is None or self._slots_same(self._handle, self._id) != 1 or len(kept[0]) != n
                 or not np.array_equal(kept[0], i) or not np.array_equal(kept[1], j)):
@@ -203,6 +214,35 @@ class FieldComm:
         kept = self._contact_buffers[name] = np.empty(capacity, dtype=dtype)
         return kept
 
+    def exchange_mode(self, g) -> int:
+        """How the compiled kernels and CG exchange ghost values for the contacts of a local
+        graph g (:attr:`EXCHANGE_MODES`): "none" on one rank when no contact reaches a ghost
+        slot (no ghost value is read, every ghost row of a sum is zero), "direct" while g's
+        contacts are those the direct halo was last built for (``g.halo_generation``, built on
+        every rank), else "lammps" (every ghost). Decided from numbers every rank holds alike
+        (the communicator's size, the halo's build count and its agreed success), so the same
+        on every rank without a reduction; the pass over the contacts of "none" once per pair
+        arrays (kept while the topology is).
+
+        Parameters
+        ----------
+        g : coupler.graph.LocalGraph
+
+        Returns
+        -------
+        int
+        """
+        modes = self.EXCHANGE_MODES
+        if g.comm.Get_size() == 1:
+            memo = self._reach_memo
+            if memo is None or memo[0]() is not g.j or memo[1] != (g.nlocal, g.n, len(g.i)):
+                reaches = len(g.i) > 0 and max(int(g.i.max()), int(g.j.max())) >= g.nlocal
+                memo = self._reach_memo = (weakref.ref(g.j), (g.nlocal, g.n, len(g.i)), reaches)
+            if not memo[2]:
+                return modes["none"]
+        current = g.halo_generation is not None and g.halo_generation == self.halo_generation and self.halo_built
+        return modes["direct"] if current else modes["lammps"]
+
     def topology_of(self, i) -> int | None:
         """The topology number of a graph whose pairs' first ends are ``i``: a key for what
         depends on the topology alone (e.g. fixes.distributed.cluster_max's memo).
@@ -221,7 +261,8 @@ class FieldComm:
         return self.topology if self._pairs is not None and i is self._pairs[0] else None
 
     def pcg(self, i, j, w, nslots: int, free, extra, diagonal, b, x0, rtol: float, maxiter: int,
-            preconditioner: str = "jacobi", omega: float = 1.0, pattern_key: int | None = None):
+            preconditioner: str = "jacobi", omega: float = 1.0, pattern_key: int | None = None,
+            mode: int = -1):
         """Preconditioned CG of (diag(extra) + L)_FF x = b on own rows, compiled, with LAMMPS's
         ghost exchange and MPI reductions inside (collective; fixes/distributed.py pcg is the same
         algorithm in numpy, fixes/plugin/sinter_precond.h the preconditioners).
@@ -251,6 +292,10 @@ class FieldComm:
             A number that names these contacts: the preconditioner keeps its sparsity pattern
             while it and the free rows stay the same (default: :meth:`topology_of` ``i``; -1 or
             no number: rebuilt at every call).
+        mode : int
+            The ghost exchanges (:attr:`EXCHANGE_MODES`, as :meth:`exchange_mode` decides them,
+            the same on every rank), or -1: the plugin
+            decides (a pass over the contacts and, on more ranks, one reduction).
 
         Returns
         -------
@@ -277,7 +322,7 @@ class FieldComm:
                            len(mask), nslots, mask.ctypes.data, arrays[1].ctypes.data, arrays[2].ctypes.data,
                            arrays[3].ctypes.data, x.ctypes.data, float(rtol), int(maxiter),
                            PRECONDITIONERS.index(preconditioner), float(omega),
-                           -1 if pattern_key is None else int(pattern_key), stats.ctypes.data,
+                           -1 if pattern_key is None else int(pattern_key), int(mode), stats.ctypes.data,
                            residual.ctypes.data)
         if status == -1:
             raise RuntimeError("fix SINTER/COMM is missing")
@@ -388,10 +433,10 @@ class FieldComm:
         self._conductance.argtypes = [ctypes.c_int, c_long] + [c_ptr] * 6
         self._adjacency_degree = lib.sinter_adjacency_degree
         self._adjacency_degree.restype = ctypes.c_int
-        self._adjacency_degree.argtypes = [c_ptr, ctypes.c_char_p, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long] + [c_ptr] * 3
+        self._adjacency_degree.argtypes = [c_ptr, ctypes.c_char_p, ctypes.c_int, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long] + [c_ptr] * 3
         self._prepare, self._finish = lib.sinter_trapezoid_prepare, lib.sinter_trapezoid_finish
         self._prepare.restype = self._finish.restype = ctypes.c_int
-        head = [c_ptr, ctypes.c_char_p, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long, c_long, c_ptr, c_ptr, c_ptr, c_ptr]
+        head = [c_ptr, ctypes.c_char_p, ctypes.c_int, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long, c_long, c_ptr, c_ptr, c_ptr, c_ptr]
         self._prepare.argtypes = head + [c_ptr] * 5 + [ctypes.c_double] + [c_ptr] * 7
         self._finish.argtypes = head + [c_ptr] * 6
         self._heat_rate = lib.sinter_heat_rate
@@ -426,7 +471,7 @@ class FieldComm:
                           *(v.ctypes.data for v in arrays), out.ctypes.data)
         return out
 
-    def adjacency_degree(self, i, j, w, x_own, nslots: int) -> tuple[np.ndarray, np.ndarray]:
+    def adjacency_degree(self, i, j, w, x_own, nslots: int, mode: int = 2) -> tuple[np.ndarray, np.ndarray]:
         """Per own atom, the sum over its contacts of w x_(other end) (x spread to the ghost
         slots) and of w, both folded from ghost rows, in one compiled pass (collective): eq 42's
         right-hand side and diagonal (fixes/plugin/sinter_kernels.h sinter_adjacency_degree).
@@ -441,6 +486,9 @@ class FieldComm:
             Per own atom.
         nslots : int
             Own + ghost slots.
+        mode : int
+            The ghost exchanges (:attr:`EXCHANGE_MODES`) of the contacts' graph,
+            :meth:`exchange_mode`, the same on every rank).
 
         Returns
         -------
@@ -449,12 +497,12 @@ class FieldComm:
         i, j = np.ascontiguousarray(i, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64)
         w, x = np.ascontiguousarray(w, dtype=float), np.ascontiguousarray(x_own, dtype=float)
         adjacency, degree = np.empty(len(x)), np.empty(len(x))
-        if self._adjacency_degree(self._handle, self._id, len(i), i.ctypes.data, j.ctypes.data, w.ctypes.data,
+        if self._adjacency_degree(self._handle, self._id, int(mode), len(i), i.ctypes.data, j.ctypes.data, w.ctypes.data,
                                   len(x), nslots, x.ctypes.data, adjacency.ctypes.data, degree.ctypes.data) != 0:
             raise RuntimeError("fix SINTER/COMM is missing")
         return adjacency, degree
 
-    def _network_arguments(self, i, j, G, nslots, wall_p, wall_g, wall_t, held) -> list:
+    def _network_arguments(self, i, j, G, nslots, wall_p, wall_g, wall_t, held, mode) -> list:
         """The leading ctypes arguments of both halves of the heat step; the arrays are kept
         alive by the returned list (its last element)."""
         keep = [np.ascontiguousarray(i, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64),
@@ -462,11 +510,12 @@ class FieldComm:
                 np.ascontiguousarray(wall_g, dtype=float), np.ascontiguousarray(wall_t, dtype=float),
                 np.ascontiguousarray(held, dtype=np.uint8)]
         ci, cj, w, wp, wg, wt, mask = keep
-        return [self._handle, self._id, len(ci), ci.ctypes.data, cj.ctypes.data, w.ctypes.data, len(mask), nslots,
+        # the contact count is element 3 (trapezoid_prepare sizes phi G by it)
+        return [self._handle, self._id, int(mode), len(ci), ci.ctypes.data, cj.ctypes.data, w.ctypes.data, len(mask), nslots,
                 len(wp), wp.ctypes.data, wg.ctypes.data, wt.ctypes.data, mask.ctypes.data, keep]
 
     def trapezoid_prepare(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, held, held_value, capacity_rate,
-                          theta_now, rate_now, joule, phi: float):
+                          theta_now, rate_now, joule, phi: float, mode: int = 2):
         """The first half of an implicit heat step (eq 36) on own rows, compiled and collective:
         the CG's operator and right-hand side (fixes/plugin/sinter_kernels.h; fixes/local_solves.py
         trapezoidal_step_local is the same arithmetic in numpy).
@@ -487,6 +536,9 @@ class FieldComm:
         held_value, capacity_rate, theta_now, rate_now, joule : ndarray, shape (nlocal,)
             K, W/K (m C / dt), K, W, W.
         phi : float
+        mode : int
+            The ghost exchanges (:attr:`EXCHANGE_MODES`) of the contacts' graph,
+            :meth:`exchange_mode`, the same on every rank).
 
         Returns
         -------
@@ -500,10 +552,10 @@ class FieldComm:
             The heat rate at theta* without the Joule heat (W): rate_base + joule is the rate
             the right-hand side used, bitwise.
         """
-        args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, held)
+        args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, held, mode)
         own = [np.ascontiguousarray(v, dtype=float) for v in (held_value, capacity_rate, theta_now, rate_now, joule)]
         nlocal = len(own[0])
-        w, slots = np.empty(args[2]), np.empty(nslots)
+        w, slots = np.empty(args[3]), np.empty(nslots)
         extra, diagonal, rhs, x0, base = (np.empty(nlocal) for _ in range(5))
         if self._prepare(*args[:-1], *(v.ctypes.data for v in own), float(phi),
                          *(v.ctypes.data for v in (w, extra, diagonal, rhs, x0, slots, base))) != 0:
@@ -511,7 +563,7 @@ class FieldComm:
         return w, extra, diagonal, rhs, x0, slots, base
 
     def trapezoid_finish(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, held, joule, x, slots,
-                         with_rate: bool = True):
+                         with_rate: bool = True, mode: int = 2):
         """The second half: theta^{n+1} = theta* + x on free rows, its heat rate and wall power
         (compiled, collective; ``with_rate`` False: theta^{n+1} only, rate and wall power None,
         no exchange).
@@ -526,13 +578,17 @@ class FieldComm:
             The solve's increment (K).
         slots : ndarray, shape (nslots,)
             :meth:`trapezoid_prepare`'s theta* (overwritten).
+        with_rate : bool
+            False: theta^{n+1} only.
+        mode : int
+            As :meth:`trapezoid_prepare`.
 
         Returns
         -------
         theta, rate, wall_power : ndarray, shape (nlocal,)
             K, W, W.
         """
-        args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, held)
+        args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, held, mode)
         joule, x = np.ascontiguousarray(joule, dtype=float), np.ascontiguousarray(x, dtype=float)
         theta = np.empty(len(x))
         rate, walls = (np.empty(len(x)), np.empty(len(x))) if with_rate else (None, None)
@@ -541,7 +597,7 @@ class FieldComm:
             raise RuntimeError("fix SINTER/COMM is missing")
         return theta, rate, walls
 
-    def heat_rate(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, joule, theta):
+    def heat_rate(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, joule, theta, mode: int = 2):
         """(Q + H) per own atom at the own temperatures theta and its walls' part (compiled,
         collective; the operations of :meth:`trapezoid_finish`'s rate).
 
@@ -551,16 +607,18 @@ class FieldComm:
             As :meth:`trapezoid_prepare`.
         joule, theta : ndarray, shape (nlocal,)
             W, K.
+        mode : int
+            As :meth:`trapezoid_prepare`.
 
         Returns
         -------
         rate, wall_power : ndarray, shape (nlocal,)
             W, W.
         """
-        args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, np.zeros(0, dtype=bool))
+        args = self._network_arguments(i, j, G, nslots, wall_p, wall_g, wall_t, np.zeros(0, dtype=bool), mode)
         joule, theta = np.ascontiguousarray(joule, dtype=float), np.ascontiguousarray(theta, dtype=float)
         rate, walls = np.empty(len(theta)), np.empty(len(theta))
-        head = args[:6] + [len(theta)] + args[7:12]
+        head = args[:7] + [len(theta)] + args[8:13]
         if self._heat_rate(*head, joule.ctypes.data, theta.ctypes.data, rate.ctypes.data, walls.ctypes.data) != 0:
             raise RuntimeError("fix SINTER/COMM is missing")
         return rate, walls

@@ -1,14 +1,13 @@
 """The contact graph the field solves work on: rank-local, with a global view on request.
 
-LAMMPS decomposes the particles over MPI ranks; each rank holds its own atoms and ghost copies
-of its neighbours' atoms. :class:`LocalGraph` is what a rank assembles its rows from (docs/
-design.md decision 7): per atom (own atoms first, then ghost slots) tag, position, radius, mass
-and type as LAMMPS holds them, and this rank's touching pairs (i own, j own or ghost; each pair
-on one rank only) found by the plugin in one compiled pass over the pair style's neighbour list.
-Ghost values of a field come from LAMMPS's own communication (the plugin's fix SINTER/COMM):
-``spread`` (owners -> ghosts, before a product) and ``fold`` (ghost contributions -> owners,
-after it); dot products are ``allsum`` reductions. Nothing here is proportional to the global
-atom count.
+LAMMPS decomposes the particles over MPI ranks; each rank holds its own atoms and ghost copies of
+its neighbours' atoms. :class:`LocalGraph` is what a rank assembles its rows from (docs/design.md
+decision 7): per atom (own atoms first, then ghost slots) tag, position, radius, mass and type as
+LAMMPS holds them, and this rank's touching pairs (i own, j own or ghost; each pair on one rank
+only) found by the plugin in one compiled pass over the pair style's neighbour list. Ghost values of
+a field come from LAMMPS's own communication (the plugin's fix SINTER/COMM): ``spread`` (owners ->
+ghosts, before a product) and ``fold`` (ghost contributions -> owners, after it); dot products are
+``allsum`` reductions. Nothing here is proportional to the global atom count.
 
 :class:`ContactGraph` is what build_graph returns: the local graph as ``.local`` plus, built on
 first use, the global view every rank shares (per-particle arrays in rank-major order of own
@@ -80,6 +79,7 @@ class LocalGraph:
     exchange: object
     _pair_geometry: tuple | None = field(default=None, repr=False, compare=False)
     last_pcg: dict | None = field(default=None, repr=False, compare=False)
+    halo_generation: int | None = None   # its contacts' direct halo (FieldComm.exchange_mode; None: other pairs)
 
     @property
     def n(self) -> int:
@@ -179,10 +179,10 @@ class LocalGraph:
         iterations : int
         residual : float
         """
-        x, status, stats, residual = self.exchange.pcg(
-            self.i, self.j, w, self.n, free, extra, diagonal, b, x0, rtol, maxiter, preconditioner, omega)
-        self.exchange.reductions += stats["reductions"]
-        self.exchange.reduced_values += stats["reduced"]
+        ex = self.exchange
+        x, status, stats, residual = ex.pcg(self.i, self.j, w, self.n, free, extra, diagonal, b, x0, rtol, maxiter,
+                                            preconditioner, omega, mode=ex.exchange_mode(self))
+        ex.reductions, ex.reduced_values = ex.reductions + stats["reductions"], ex.reduced_values + stats["reduced"]
         self.last_pcg = stats
         return x, status, stats["iterations"], residual
 
@@ -455,9 +455,9 @@ def build_graph(engine, wall_ids=(), timings: dict | None = None) -> ContactGrap
     t_start = time.perf_counter()
     exchange = _exchange(engine)
     nlocal = engine.nlocal
-    found = exchange.contacts()
+    found, halo_generation = exchange.contacts(), exchange.halo_generation   # (FieldComm.exchange_mode)
     if found is None:   # a pair style without its own neighbour list: LAMMPS's computes, by tag
-        found = _contacts_from_computes(engine)
+        found, halo_generation = _contacts_from_computes(engine), None
     i, j, dist = found[:3]
     walls = {}
     x_own, r_own = engine.atoms("x"), engine.atoms("radius")
@@ -473,7 +473,7 @@ def build_graph(engine, wall_ids=(), timings: dict | None = None) -> ContactGrap
                        mass=np.array(engine.atoms("rmass", ghosts=True)),
                        type=np.array(engine.atoms("type", ghosts=True), dtype=np.int64),
                        i=i, j=j, distance=dist, walls=walls, comm=engine.comm, exchange=exchange,
-                       _pair_geometry=found[3:] if len(found) == 5 else None)
+                       _pair_geometry=found[3:] if len(found) == 5 else None, halo_generation=halo_generation)
     if timings is not None:
         timings["contacts"] = timings.get("contacts", 0.0) + t_read
         timings["assembly"] = timings.get("assembly", 0.0) + time.perf_counter() - t_start - t_read

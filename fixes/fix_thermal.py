@@ -476,7 +476,15 @@ class ThermalFix(SinterFix):
         rate_now = self.rate_accepted[tags]
         heat = _own_joule(eng, g) if local else self.joule(ctx, g)
         net, held, held_t = self.network(g, None if local else theta_now)
-        if nothing_to_solve(theta_now, rate_now, heat, net, held_t, g.allmax if local else None):
+        if local:   # the nothing-to-solve test inside the step: its reduction joins the step's own
+            step = trapezoidal_step_local(g, theta_now, self.heat_capacity(g)[own], ctx.dt, net, heat, rate_now,
+                                          phi=ctx.phi, held=held, held_temperature=held_t,
+                                          preconditioner=self.preconditioner, patterns=self.patterns,
+                                          memo=self.heat_memo, rate=rate, skip_when_nothing=True)
+            nothing = step is None
+        else:
+            nothing = nothing_to_solve(theta_now, rate_now, heat, net, held_t)
+        if nothing:
             if not self.skipped_note:
                 ctx.note(f"sinter: fix {self.id}: uniform temperature, no heat source, no wall "
                          "contact: conduction solve skipped until that changes")
@@ -487,10 +495,7 @@ class ThermalFix(SinterFix):
             return
         self.skipped_note = False
         if local:
-            step = trapezoidal_step_local(g, theta_now, self.heat_capacity(g)[own], ctx.dt, net, heat, rate_now,
-                                          phi=ctx.phi, held=held, held_temperature=held_t,
-                                          preconditioner=self.preconditioner, patterns=self.patterns,
-                                          memo=self.heat_memo, rate=rate)
+            pass   # solved above, with the test
         elif self.tables is None:
             step = thermal.trapezoidal_step(
                 theta_now, self.heat_capacity(g), ctx.dt, net, heat, rate_now,

@@ -94,7 +94,7 @@ def zohdi_current_local(g, area, electrodes, *, closed: bool, x0=None, rtol: flo
     # right-hand side -L_FP J_P: the pinned neighbours' currents through the contacts; with the
     # plugin in one compiled pass with the degrees (the operator's diagonal)
     if hasattr(getattr(g, "exchange", None), "adjacency_degree"):
-        rhs, degree = g.exchange.adjacency_degree(g.i, g.j, area, J, g.n)
+        rhs, degree = g.exchange.adjacency_degree(g.i, g.j, area, J, g.n, mode=g.exchange.exchange_mode(g))
         op = RowLaplacian(g, area, free, patterns=patterns, degree=degree)
     else:
         pinned_slots = g.spread(J)
@@ -256,7 +256,7 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
                            held=(), held_temperature=0.0, rtol: float = 1e-12,
                            preconditioner: BlockPreconditioner | None = None,
                            patterns: PatternCache | None = None, compiled: bool = True, memo: dict | None = None,
-                           rate: bool = True):
+                           rate: bool = True, skip_when_nothing: bool = False):
     """One step of eq 36 on own rows (fixes.thermal.trapezoidal_step: the same increment form,
     so the solver's tolerance is relative to the heat moved).
 
@@ -303,10 +303,15 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
         False: the compiled step leaves out (Q + H)^{n+1} and the wall power (``rate`` and
         ``wall_power`` None; a pass over the contacts and two exchanges fewer): for a trial whose
         rate may never be wanted (:func:`heat_rate_at` gives it, bitwise the same).
+    skip_when_nothing : bool
+        True: None when :func:`nothing_to_solve` (with ``rate_now``, ``joule_next``,
+        ``network``, ``held_temperature``) says eq 36 leaves every temperature as it is; on
+        the compiled step its reduction is the reuse agreement's (one rendezvous, not two).
 
     Returns
     -------
-    fixes.thermal.ThermalStep
+    fixes.thermal.ThermalStep or None
+        None only with ``skip_when_nothing``.
     """
     from fixes.thermal import ThermalStep
 
@@ -323,9 +328,13 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
     theta_star[held] = held_temperature
     free = ~is_held
     kernels = getattr(g, "exchange", None)
+    nothing = (_nothing_to_solve_local(theta_now, rate_now, joule_next, network, held_temperature)
+               if skip_when_nothing else None)
     if compiled and preconditioner in (None, "jacobi") and hasattr(kernels, "trapezoid_prepare"):
         return _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capacity_rate, network,
-                                          joule_next, rate_now, phi, rtol, memo, rate)
+                                          joule_next, rate_now, phi, rtol, memo, rate, nothing)
+    if nothing is not None and _nothing_to_solve_answer(g.allmax(nothing)):
+        return None
     op = RowLaplacian(g, phi * np.asarray(network.conductance, dtype=float), free,
                       extra=phi * network.wall_diagonal(n) + capacity_rate, patterns=patterns)
     rate_star = heat_rate_local(g, theta_star, network, joule_next)
@@ -340,17 +349,23 @@ def trapezoidal_step_local(g, theta_now, heat_capacity, dt, network, joule_next,
 
 
 def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capacity_rate, network, joule_next,
-                               rate_now, phi, rtol, memo=None, with_rate=True):
+                               rate_now, phi, rtol, memo=None, with_rate=True, nothing=None):
     """trapezoidal_step_local in the plugin: its operator and right-hand side, the compiled
     Jacobi CG (the graph's, as fixes.distributed.pcg calls it), the new state; the same
-    operations as the numpy form (collective). ``memo``: see trapezoidal_step_local."""
+    operations as the numpy form (collective). ``memo``: see trapezoidal_step_local;
+    ``nothing``: this rank's values of the nothing-to-solve test (None: no test), reduced with
+    the reuse agreement; None is returned when there is nothing to solve (the memo untouched)."""
     from fixes.thermal import ThermalStep
 
     index = np.asarray(network.wall_particles, dtype=np.int64)
     t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), index.shape)
     network_args = (g.i, g.j, network.conductance, g.n, index, network.wall_conductance, t_wall, is_held)
+    mode = g.exchange.exchange_mode(g)   # the kernels' ghost exchanges (the CG decides the same for g)
     state = (theta_now, theta_star, is_held, capacity_rate, rate_now)
-    kept, free_max = _kept_step(g, memo, network, state, joule_next, phi, rtol, float(np.count_nonzero(~is_held)))
+    kept, free_max, nothing = _kept_step(g, memo, network, state, joule_next, phi, rtol,
+                                         float(np.count_nonzero(~is_held)), nothing)
+    if nothing is not None and _nothing_to_solve_answer(nothing):
+        return None
     if kept is None and memo:   # another step: the last one's arrays go before this one's are made
         memo.clear()
     if kept is not None and kept.get("step") is not None:   # the same step: its answer
@@ -369,7 +384,7 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
         rhs = np.where(is_held, 0.0, (1.0 - phi) * rate_now + phi * (base + joule_next))
     else:
         w, extra, diagonal, rhs, x0, slots, base = kernels.trapezoid_prepare(
-            *network_args, theta_star, capacity_rate, theta_now, rate_now, joule_next, phi)
+            *network_args, theta_star, capacity_rate, theta_now, rate_now, joule_next, phi, mode=mode)
     if kept is not None:   # the same held particles on every rank: the same cap
         maxiter = kept["maxiter"]
     else:   # the largest free count over the ranks (the same cap on every rank)
@@ -380,7 +395,7 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     if status == 1:
         raise RuntimeError(f"distributed CG did not reach rtol={rtol:g} in {maxiter} iterations "
                            f"(residual {residual:.3g})")
-    theta, rate, walls = kernels.trapezoid_finish(*network_args, joule_next, x, slots, with_rate=with_rate)
+    theta, rate, walls = kernels.trapezoid_finish(*network_args, joule_next, x, slots, with_rate=with_rate, mode=mode)
     step = ThermalStep(theta=theta, rate=rate, wall_power=walls, iterations=iterations, residual=residual)
     if memo is not None:   # references, not copies: the inputs are the caller's and not changed
         memo.clear()
@@ -389,24 +404,28 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
     return step
 
 
-def _kept_step(g, memo, network, state, joule, phi, rtol, free) -> tuple[dict | None, float]:
+def _kept_step(g, memo, network, state, joule, phi, rtol, free, nothing=None):
     """What of the step remembered in ``memo`` serves this one (collective): None (nothing),
     the memo without its ``step`` (the same operator and state, another Joule heat), or the
-    memo (the same step); and the largest of ``free`` (this rank's free particles) over the
-    ranks, the CG's iteration cap. Every rank remembers the same calls, so whether to ask is
-    the same on every rank; the answers are agreed by one reduction (one rendezvous less than
-    two back to back)."""
+    memo (the same step); the largest of ``free`` (this rank's free particles) over the
+    ranks, the CG's iteration cap; and the maxima of ``nothing`` (the nothing-to-solve test's
+    values, or None). Every rank remembers the same calls, so whether to ask is the same on
+    every rank; the answers are agreed by one reduction (one rendezvous, not three)."""
+    tail = [] if nothing is None else list(nothing)
     if not memo:
-        return None, float(g.allmax(free))
+        reduced = g.allmax([free] + tail)
+        return None, float(reduced[0]), (reduced[1:] if tail else None)
     same_state = (memo["network"]() is network and memo["phi"] == phi and memo["rtol"] == rtol
                   and all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(state, memo["state"])))
     same_joule = same_state and np.array_equal(joule, memo["joule"])
-    state_differs, joule_differs, free_max = g.allmax([float(not same_state), float(not same_joule), free])
+    reduced = g.allmax([float(not same_state), float(not same_joule), free] + tail)
+    state_differs, joule_differs, free_max = reduced[:3]
+    rest = reduced[3:] if tail else None
     if state_differs > 0.0:
-        return None, free_max
+        return None, free_max, rest
     if joule_differs > 0.0:
-        return {key: value for key, value in memo.items() if key != "step"}, free_max
-    return memo, free_max
+        return {key: value for key, value in memo.items() if key != "step"}, free_max, rest
+    return memo, free_max, rest
 
 
 def heat_rate_at(g, network, theta, joule):
@@ -430,7 +449,8 @@ def heat_rate_at(g, network, theta, joule):
         return heat_rate_local(g, theta, network, joule), network.wall_power(theta)
     index = np.asarray(network.wall_particles, dtype=np.int64)
     t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), index.shape)
-    return kernels.heat_rate(g.i, g.j, network.conductance, g.n, index, network.wall_conductance, t_wall, joule, theta)
+    return kernels.heat_rate(g.i, g.j, network.conductance, g.n, index, network.wall_conductance, t_wall, joule, theta,
+                             mode=g.exchange.exchange_mode(g))
 
 
 def nothing_to_solve(theta, rate, heat, network, held_temperature, allmax=None) -> bool:
@@ -452,16 +472,25 @@ def nothing_to_solve(theta, rate, heat, network, held_temperature, allmax=None) 
     -------
     bool
     """
+    local = _nothing_to_solve_local(theta, rate, heat, network, held_temperature)
+    return _nothing_to_solve_answer(local if allmax is None else allmax(local))
+
+
+def _nothing_to_solve_local(theta, rate, heat, network, held_temperature) -> np.ndarray:
+    """This rank's five values of :func:`nothing_to_solve`'s max reduction."""
     source = float(np.asarray(heat).any() or np.asarray(rate).any())   # a nonzero (or NaN) value
     if source > 0.0:   # the answer is False whatever the rest: the same reduction, unread values
-        local = np.array([0.0, 0.0, 0.0, 0.0, source])
-    else:
-        t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), network.wall_particles.shape)
-        boundary = np.concatenate([np.atleast_1d(np.asarray(held_temperature, dtype=float)), t_wall])
-        theta = np.asarray(theta, dtype=float)
-        local = np.array([theta.max(initial=-np.inf), -theta.min(initial=np.inf), boundary.max(initial=-np.inf),
-                          -boundary.min(initial=np.inf), source])
-    hi, neg_lo, b_hi, neg_b_lo, source = local if allmax is None else allmax(local)
+        return np.array([0.0, 0.0, 0.0, 0.0, source])
+    t_wall = np.broadcast_to(np.asarray(network.wall_temperature, dtype=float), network.wall_particles.shape)
+    boundary = np.concatenate([np.atleast_1d(np.asarray(held_temperature, dtype=float)), t_wall])
+    theta = np.asarray(theta, dtype=float)
+    return np.array([theta.max(initial=-np.inf), -theta.min(initial=np.inf), boundary.max(initial=-np.inf),
+                     -boundary.min(initial=np.inf), source])
+
+
+def _nothing_to_solve_answer(reduced) -> bool:
+    """:func:`nothing_to_solve`'s answer from the maxima over the ranks of its five values."""
+    hi, neg_lo, b_hi, neg_b_lo, source = reduced
     if source > 0.0 or not np.isfinite(hi) or hi != -neg_lo:
         return False
     return not np.isfinite(b_hi) or (b_hi == hi and -neg_b_lo == hi)

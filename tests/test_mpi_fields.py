@@ -96,3 +96,30 @@ def test_communication_of_a_whole_stagger_iteration_does_not_grow_with_the_atom_
         assert large["cg_reduced_bytes_per_iteration"] == small["cg_reduced_bytes_per_iteration"] > 0
         assert large["halo_values_per_exchange"] == small["halo_values_per_exchange"] > 0
         assert large["exchanges_per_iteration"] == small["exchanges_per_iteration"] > 0
+
+
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_heat_kernels_exchange_mode_same_bits_as_lammps_comm(ranks):
+    """The heat kernels (trapezoid prepare/finish, heat rate, eq 42's adjacency and degree) and
+    the compiled CGs with the graph's exchange mode ("none" on one rank with an atom map,
+    fix SINTER/COMM's direct halo on two) against the same graph forced to LAMMPS's all-ghost
+    comm: per atom id with no tolerance (tests/exchange_modes_check.py says why the sums are
+    bitwise); one rank makes no exchange, two ranks the same number with fewer values packed."""
+    command = [sys.executable, str(TESTS / "exchange_modes_check.py")]
+    if ranks > 1:
+        command = [str(MPIRUN), "-np", str(ranks)] + command
+    done = subprocess.run(command, env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    line = [x for x in done.stdout.splitlines() if x.startswith("RESULT ")][-1]
+    result = json.loads(line[len("RESULT "):])
+    assert result["mode"] == ("none" if ranks == 1 else "direct")
+    assert result["theta_range"][0] > 100.0               # the step moved heat: the comparison matters
+    assert all(v == 0.0 for v in result["max_difference"].values()), result["max_difference"]
+    new, old = result["new"], result["old"]
+    assert new["heat_iterations"] == old["heat_iterations"] > 0 and new["reductions"] == old["reductions"]
+    if ranks == 1:
+        assert result["contacts_to_ghost_slots"] == 0 and new["exchanges"] == 0 < old["exchanges"]
+    else:
+        assert result["contacts_to_ghost_slots"] > 0
+        assert new["exchanges"] == old["exchanges"] and new["values_packed"] < old["values_packed"]

@@ -210,7 +210,11 @@ void FixSinterComm::build_halo(const int64_t *contact_j, long m)
   // peers hold every rank with a segment, and ranks without one have empty segments
   h.send_buffer.resize(h.send_index.size());
   h.recv_buffer.resize(h.recv_slot.size());
-  h.built = ok;
+  // agreed over the ranks (one reduction per build): a caller may then choose the direct halo
+  // for a graph of these contacts from this answer alone, the same choice on every rank
+  int mine = ok ? 1 : 0, all = mine;
+  if (nprocs > 1) MPI_Allreduce(&mine, &all, 1, MPI_INT, MPI_MIN, world);
+  h.built = all == 1;
 }
 
 bool FixSinterComm::halo_covers(long m, const int64_t *cj, long nlocal, long nslots)
@@ -354,13 +358,15 @@ extern "C" long sinter_contacts_fill(void *handle, const char *id, long capacity
 
 /* The direct halo of the compiled CG's exchanges for the partners j[0..m) of the contacts the
    caller holds from its last sinter_contacts_fill (see build_halo; collective: every rank calls
-   it once per fill that returned a count). Returns 0, or -1 (no such fix). */
+   it once per fill that returned a count). Returns 1 (built on every rank: the kernels' and
+   the CG's exchange mode 1 serves these contacts until the next build), 0 (not built on some
+   rank), or -1 (no such fix). */
 extern "C" int sinter_contacts_halo(void *handle, const char *id, const int64_t *j, long m)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
   fix->build_halo(j, m);
-  return 0;
+  return fix->halo.built ? 1 : 0;
 }
 
 /* The matrix-free product of the distributed CG: y[s] = sum over contacts k touching slot s of
@@ -415,13 +421,16 @@ extern "C" int sinter_contacts_slots_same(void *handle, const char *id)
    4 preconditioner set-up, 5 its applications, 6 products without their exchanges, 7 ghost
    exchanges, 8 reductions, 9 the whole call; 10 how often this kind's sparsity pattern has
    been built so far (a solve on the last one's contacts and free rows reuses it). Returns 0 (converged), 1 (maxiter reached: x is the last iterate),
-   2 (p.Ap <= 0: not SPD), -1 (no such fix), -2 (unknown preconditioner). */
+   2 (p.Ap <= 0: not SPD), -1 (no such fix), -2 (unknown preconditioner or mode). mode: the
+   ghost exchanges, sinter_kernels.h's modes as the caller decided them for the graph (the same
+   on every rank), or -1 to decide here (a pass over the contacts and, on more ranks, one
+   reduction: halo_covers). */
 extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, const int64_t *ci,
                                          const int64_t *cj, const double *w, long nlocal, long nslots,
                                          const unsigned char *is_free, const double *extra,
                                          const double *diagonal, const double *b, double *x, double rtol,
                                          long maxiter, int preconditioner, double omega, long pattern_key,
-                                         long *stats, double *residual)
+                                         int mode, long *stats, double *residual)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
@@ -436,10 +445,18 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   SinterPrecond::LocalPreconditioner &precond = fix->preconditioners[preconditioner];
   // on one rank with no contact reaching a ghost slot, no ghost value is ever read and every
   // ghost row of a product is zero: the forward and reverse exchanges would change nothing
-  bool ghosts_read = lmp->comm->nprocs > 1;
-  for (long k = 0; k < m && !ghosts_read; k++) ghosts_read = cj[k] >= nlocal || ci[k] >= nlocal;
-  // the direct halo when it holds every ghost partner of these contacts (one reduction)
-  const bool direct = fix->halo_covers(m, cj, nlocal, nslots);
+  // ghost exchanges (sinter_kernels.h's modes, the caller's per graph: 0 none, 1 the direct halo,
+  // 2 LAMMPS's comm; -1: decided here, a pass over the contacts and, on more ranks, a reduction)
+  if (mode < -1 || mode > 2) return -2;
+  bool ghosts_read = mode != 0, direct = mode == 1;
+  long reductions = 0;
+  if (mode < 0) {
+    ghosts_read = lmp->comm->nprocs > 1;
+    for (long k = 0; k < m && !ghosts_read; k++) ghosts_read = cj[k] >= nlocal || ci[k] >= nlocal;
+    // the direct halo when it holds every ghost partner of these contacts (one reduction)
+    direct = fix->halo_covers(m, cj, nlocal, nslots);
+    reductions = lmp->comm->nprocs > 1;    // halo_covers' agreement (one int)
+  }
   // every element is written before it is read (ghost slots by the forward exchange)
   for (std::vector<double> *v : {&fix->cg_slots, &fix->cg_product}) v->resize(nslots);
   // DIC and MDIC factor their block with a share of its couplings to free ghost atoms taken off
@@ -470,7 +487,7 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
   for (std::vector<double> *v : {&fix->cg_r, &fix->cg_z, &fix->cg_p, &fix->cg_ap}) v->resize(nlocal);
   std::vector<double> &slots = fix->cg_slots, &product = fix->cg_product, &r = fix->cg_r, &z = fix->cg_z,
                       &p = fix->cg_p, &ap = fix->cg_ap;
-  long reductions = lmp->comm->nprocs > 1, reduced = reductions;    // halo_covers' agreement (one int)
+  long reduced = reductions;
   auto allsum = [&](double *values, int k) {
     auto t0 = Clock::now();
     double out[4];
@@ -617,7 +634,7 @@ extern "C" int sinter_pcg(void *handle, const char *id, long m, const int64_t *c
 {
   long all[11];
   const int status = sinter_pcg_preconditioned(handle, id, m, ci, cj, w, nlocal, nslots, is_free, extra, diagonal,
-                                               b, x, rtol, maxiter, SinterPrecond::JACOBI, 1.0, -1, all, residual);
+                                               b, x, rtol, maxiter, SinterPrecond::JACOBI, 1.0, -1, -1, all, residual);
   std::copy(all, all + 3, stats);
   return status;
 }

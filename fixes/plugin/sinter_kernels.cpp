@@ -34,23 +34,25 @@ FixSinterComm *comm_fix(void *handle, const char *id)
   return dynamic_cast<FixSinterComm *>(((LAMMPS *) handle)->modify->get_fix_by_id(id));
 }
 
-// owners' values of slots (nlocal filled) to their ghost slots
-void spread(LAMMPS *lmp, FixSinterComm *fix, double *slots)
+// How a kernel's exchanges run (decided by the caller per graph, the same on every rank:
+// coupler/field_comm.py FieldComm.exchange_mode): 0 none (one rank, no contact reaches a ghost slot:
+// no ghost value is read and every ghost row of a sum is zero), 1 the direct halo of these
+// contacts (fix SINTER/COMM, built with them), 2 LAMMPS's forward/reverse comm of every ghost.
+constexpr int EXCHANGE_NONE = 0, EXCHANGE_DIRECT = 1, EXCHANGE_LAMMPS = 2;
+
+// owners' values of slots (nlocal filled) to their ghost slots (with the direct halo: the
+// ghost slots that are contacts' partners; no other ghost slot is read)
+void spread(FixSinterComm *fix, int mode, double *slots)
 {
-  fix->vector_data = slots;
-  fix->exchanges++;
-  lmp->comm->forward_comm(fix);
-  fix->vector_data = nullptr;
+  if (mode != EXCHANGE_NONE) fix->exchange_forward(slots, mode == EXCHANGE_DIRECT);
 }
 
-// ghost slots' partial sums added into their owners
-void fold(LAMMPS *lmp, FixSinterComm *fix, double *slots)
+// ghost slots' partial sums added into their owners (with the direct halo: the ghost slots
+// that are contacts' partners, the only ones a contact sum writes)
+void fold(FixSinterComm *fix, int mode, double *slots)
 {
-  fix->vector_data = slots;
   fix->reverse_max = 0;
-  fix->exchanges++;
-  lmp->comm->reverse_comm(fix);
-  fix->vector_data = nullptr;
+  if (mode != EXCHANGE_NONE) fix->exchange_reverse(slots, mode == EXCHANGE_DIRECT);
 }
 
 }    // namespace
@@ -63,28 +65,28 @@ extern "C" int sinter_pair_conductance(int law, long m, const int64_t *ci, const
   return 0;
 }
 
-extern "C" int sinter_adjacency_degree(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
+extern "C" int sinter_adjacency_degree(void *handle, const char *id, int mode, long m, const int64_t *ci, const int64_t *cj,
                                        const double *w, long nlocal, long nslots, const double *x_own,
                                        double *adjacency, double *degree)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
-  LAMMPS *lmp = (LAMMPS *) handle;
+  if (mode < EXCHANGE_NONE || mode > EXCHANGE_LAMMPS) return -2;
   // kept between calls, as in heat_rate below
   static std::vector<double> slots, adjacency_slots, degree_slots;
   slots.resize(nslots);
   adjacency_slots.assign(nslots, 0.0);
   degree_slots.assign(nslots, 0.0);
   std::copy(x_own, x_own + nlocal, slots.begin());
-  spread(lmp, fix, slots.data());
+  spread(fix, mode, slots.data());
   for (long k = 0; k < m; k++) {    // the adjacency product and sinter_contact_sum, in one pass
     adjacency_slots[ci[k]] += w[k] * slots[cj[k]];
     adjacency_slots[cj[k]] += w[k] * slots[ci[k]];
     degree_slots[ci[k]] += w[k];
     degree_slots[cj[k]] += w[k];
   }
-  fold(lmp, fix, adjacency_slots.data());
-  fold(lmp, fix, degree_slots.data());
+  fold(fix, mode, adjacency_slots.data());
+  fold(fix, mode, degree_slots.data());
   std::copy(adjacency_slots.begin(), adjacency_slots.begin() + nlocal, adjacency);
   std::copy(degree_slots.begin(), degree_slots.begin() + nlocal, degree);
   return 0;
@@ -107,7 +109,7 @@ static void rate_from_product(const double *product, long nlocal, long nwall, co
 // (Q + H)_i at the temperatures slots[0..nlocal) (ghost slots filled here) into out, the walls'
 // part alone into walls_out: -(L theta) + wall power + joule, in that order (heat_rate_local);
 // base_out (if not null) the same without the Joule heat, so that base + joule is out bitwise
-static void heat_rate(LAMMPS *lmp, FixSinterComm *fix, long m, const int64_t *ci, const int64_t *cj,
+static void heat_rate(FixSinterComm *fix, int mode, long m, const int64_t *ci, const int64_t *cj,
                       const double *G, long nlocal, long nslots, long nwall, const int64_t *wall_p,
                       const double *wall_g, const double *wall_t, const double *joule, double *slots,
                       double *out, double *walls_out, double *base_out = nullptr)
@@ -116,17 +118,17 @@ static void heat_rate(LAMMPS *lmp, FixSinterComm *fix, long m, const int64_t *ci
   // of this size are fresh pages, whose first-touch faults cost as much as the arithmetic
   static std::vector<double> product;
   product.assign(nslots, 0.0);
-  spread(lmp, fix, slots);
+  spread(fix, mode, slots);
   for (long k = 0; k < m; k++) {
     const double flow = G[k] * (slots[ci[k]] - slots[cj[k]]);
     product[ci[k]] += flow;
     product[cj[k]] -= flow;
   }
-  fold(lmp, fix, product.data());
+  fold(fix, mode, product.data());
   rate_from_product(product.data(), nlocal, nwall, wall_p, wall_g, wall_t, joule, slots, out, walls_out, base_out);
 }
 
-extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, const int64_t *ci,
+extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, int mode, long m, const int64_t *ci,
                                         const int64_t *cj, const double *G, long nlocal, long nslots,
                                         long nwall, const int64_t *wall_p, const double *wall_g,
                                         const double *wall_t, const unsigned char *held,
@@ -137,7 +139,7 @@ extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, co
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
-  LAMMPS *lmp = (LAMMPS *) handle;
+  if (mode < EXCHANGE_NONE || mode > EXCHANGE_LAMMPS) return -2;
   static std::vector<double> degree, wall_diagonal, rate_star, walls, product;
   degree.assign(nslots, 0.0);
   product.assign(nslots, 0.0);
@@ -146,7 +148,7 @@ extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, co
   walls.resize(nlocal);
   // theta* = theta^n with the held particles at their value, spread to the ghost slots
   for (long s = 0; s < nlocal; s++) slots[s] = held[s] ? held_value[s] : theta_now[s];
-  spread(lmp, fix, slots);
+  spread(fix, mode, slots);
   // one pass over the contacts: the operator's weights and degrees, and the conductive flows at
   // theta* (heat_rate's product); each sum is accumulated in contact order, as in two passes
   for (long k = 0; k < m; k++) {
@@ -158,7 +160,7 @@ extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, co
     product[a] += flow;
     product[b] -= flow;
   }
-  fold(lmp, fix, degree.data());
+  fold(fix, mode, degree.data());
   for (long q = 0; q < nwall; q++) wall_diagonal[wall_p[q]] += wall_g[q];
   for (long s = 0; s < nlocal; s++) {
     extra[s] = phi * wall_diagonal[s] + capacity_rate[s];
@@ -166,7 +168,7 @@ extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, co
   }
   // right-hand side (1 - phi) (Q + H)^n + phi (Q + H)(theta*) on free rows (heat_rate's
   // operations on the product above); the warm start is the explicit increment (Q + H)^n / (m C / dt)
-  fold(lmp, fix, product.data());
+  fold(fix, mode, product.data());
   rate_from_product(product.data(), nlocal, nwall, wall_p, wall_g, wall_t, joule, slots, rate_star.data(),
                     walls.data(), rate_base);
   for (long s = 0; s < nlocal; s++) {
@@ -176,7 +178,7 @@ extern "C" int sinter_trapezoid_prepare(void *handle, const char *id, long m, co
   return 0;
 }
 
-extern "C" int sinter_trapezoid_finish(void *handle, const char *id, long m, const int64_t *ci,
+extern "C" int sinter_trapezoid_finish(void *handle, const char *id, int mode, long m, const int64_t *ci,
                                        const int64_t *cj, const double *G, long nlocal, long nslots,
                                        long nwall, const int64_t *wall_p, const double *wall_g,
                                        const double *wall_t, const unsigned char *held, const double *joule,
@@ -185,27 +187,29 @@ extern "C" int sinter_trapezoid_finish(void *handle, const char *id, long m, con
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
+  if (mode < EXCHANGE_NONE || mode > EXCHANGE_LAMMPS) return -2;
   for (long s = 0; s < nlocal; s++) {
     theta_next[s] = held[s] ? slots[s] : slots[s] + x[s];
     slots[s] = theta_next[s];
   }
   if (rate_next)
-    heat_rate((LAMMPS *) handle, fix, m, ci, cj, G, nlocal, nslots, nwall, wall_p, wall_g, wall_t, joule, slots,
+    heat_rate(fix, mode, m, ci, cj, G, nlocal, nslots, nwall, wall_p, wall_g, wall_t, joule, slots,
               rate_next, wall_power);
   return 0;
 }
 
-extern "C" int sinter_heat_rate(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
+extern "C" int sinter_heat_rate(void *handle, const char *id, int mode, long m, const int64_t *ci, const int64_t *cj,
                                 const double *G, long nlocal, long nslots, long nwall, const int64_t *wall_p,
                                 const double *wall_g, const double *wall_t, const double *joule,
                                 const double *theta, double *rate, double *wall_power)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
+  if (mode < EXCHANGE_NONE || mode > EXCHANGE_LAMMPS) return -2;
   static std::vector<double> slots;    // kept between calls, as in heat_rate
   slots.resize(nslots);
   std::copy(theta, theta + nlocal, slots.begin());
-  heat_rate((LAMMPS *) handle, fix, m, ci, cj, G, nlocal, nslots, nwall, wall_p, wall_g, wall_t, joule, slots.data(),
+  heat_rate(fix, mode, m, ci, cj, G, nlocal, nslots, nwall, wall_p, wall_g, wall_t, joule, slots.data(),
             rate, wall_power);
   return 0;
 }

@@ -25,13 +25,19 @@ extern "C" {
 int sinter_pair_conductance(int law, long m, const int64_t *ci, const int64_t *cj, const double *k_slot,
                             const double *a, const double *d, double *G);
 
-/* The two per-contact sums of eq 42's system in one pass, on own rows (collective: one forward
+/* The kernels below that take `mode` exchange ghost values as it says (the caller decides it per
+   graph, the same on every rank: coupler/field_comm.py FieldComm.exchange_mode): 0 no exchange (one
+   rank, no contact reaching a ghost slot), 1 fix SINTER/COMM's direct halo of these contacts
+   (only the ghost slots that are contacts' partners are filled and folded), 2 LAMMPS's
+   forward/reverse comm of every ghost. They return -2 for another mode.
+
+   The two per-contact sums of eq 42's system in one pass, on own rows (collective: one forward
    exchange, two reverse): with x_own per own atom spread to the ghost slots, adjacency[s] = sum
    over the contacts at s of w_k x_(the other end) (the off-diagonal part of the weighted
    Laplacian applied to x: the right-hand side's pinned neighbours, folded) and degree[s] = sum of w_k (the Laplacian's diagonal, as
    sinter_contact_sum then a fold), both per own atom, summed in the same order as those. Returns
    0, or -1 (no such fix). */
-int sinter_adjacency_degree(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
+int sinter_adjacency_degree(void *handle, const char *id, int mode, long m, const int64_t *ci, const int64_t *cj,
                             const double *w, long nlocal, long nslots, const double *x_own, double *adjacency,
                             double *degree);
 
@@ -49,7 +55,7 @@ int sinter_adjacency_degree(void *handle, const char *id, long m, const int64_t 
    that a step with another Joule heat H' on the same network and state has the right-hand side
    (1 - phi) rate_now + phi (rate_base + H') on free rows, bitwise as this call would give it
    (fixes/local_solves.py reuses the rest). Returns 0, or -1 (no such fix). */
-int sinter_trapezoid_prepare(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
+int sinter_trapezoid_prepare(void *handle, const char *id, int mode, long m, const int64_t *ci, const int64_t *cj,
                              const double *G, long nlocal, long nslots, long nwall, const int64_t *wall_p,
                              const double *wall_g, const double *wall_t, const unsigned char *held,
                              const double *held_value, const double *capacity_rate, const double *theta_now,
@@ -60,7 +66,7 @@ int sinter_trapezoid_prepare(void *handle, const char *id, long m, const int64_t
    its heat rate (Q + H)^{n+1} (W) and wall power (W) per own atom unless rate_next is null
    (then only theta^{n+1}; sinter_heat_rate gives the rest when it is wanted, bitwise the same);
    slots is prepare's theta* (overwritten). Returns 0, or -1 (no such fix). */
-int sinter_trapezoid_finish(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj,
+int sinter_trapezoid_finish(void *handle, const char *id, int mode, long m, const int64_t *ci, const int64_t *cj,
                             const double *G, long nlocal, long nslots, long nwall, const int64_t *wall_p,
                             const double *wall_g, const double *wall_t, const unsigned char *held,
                             const double *joule, const double *x, double *slots, double *theta_next,
@@ -69,7 +75,7 @@ int sinter_trapezoid_finish(void *handle, const char *id, long m, const int64_t 
 /* (Q + H)_i = -(L theta)_i + wall power_i + joule_i (W) and the wall power alone (W) per own atom
    at the own temperatures theta (K; ghost values by a forward exchange), the operations and
    order of sinter_trapezoid_finish's rate (collective). Returns 0, or -1 (no such fix). */
-int sinter_heat_rate(void *handle, const char *id, long m, const int64_t *ci, const int64_t *cj, const double *G,
+int sinter_heat_rate(void *handle, const char *id, int mode, long m, const int64_t *ci, const int64_t *cj, const double *G,
                      long nlocal, long nslots, long nwall, const int64_t *wall_p, const double *wall_g,
                      const double *wall_t, const double *joule, const double *theta, double *rate,
                      double *wall_power);
