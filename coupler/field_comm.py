@@ -69,7 +69,7 @@ class FieldComm:
         self._pcg.argtypes = ([ctypes.c_void_p, ctypes.c_char_p, ctypes.c_long] + [ctypes.c_void_p] * 3
                               + [ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 5
                               + [ctypes.c_double, ctypes.c_long, ctypes.c_int, ctypes.c_double, ctypes.c_long]
-                              + [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p])
+                              + [ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p])
         self._components = lib.sinter_components
         self._components.restype = ctypes.c_long
         self._components.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 3 + [ctypes.c_long, ctypes.c_void_p]
@@ -262,7 +262,7 @@ class FieldComm:
 
     def pcg(self, i, j, w, nslots: int, free, extra, diagonal, b, x0, rtol: float, maxiter: int,
             preconditioner: str = "jacobi", omega: float = 1.0, pattern_key: int | None = None,
-            mode: int = -1):
+            mode: int = -1, true_residual: bool = True):
         """Preconditioned CG of (diag(extra) + L)_FF x = b on own rows, compiled, with LAMMPS's
         ghost exchange and MPI reductions inside (collective; fixes/distributed.py pcg is the same
         algorithm in numpy, fixes/plugin/sinter_precond.h the preconditioners).
@@ -296,6 +296,9 @@ class FieldComm:
             The ghost exchanges (:attr:`EXCHANGE_MODES`, as :meth:`exchange_mode` decides them,
             the same on every rank), or -1: the plugin
             decides (a pass over the contacts and, on more ranks, one reduction).
+        true_residual : bool
+            False (Jacobi): ``residual`` is the CG recurrence's at its last iteration (what the
+            convergence test read), one product and one reduction fewer; True: the answer's.
 
         Returns
         -------
@@ -307,7 +310,7 @@ class FieldComm:
             seconds in setup, precondition, product (without exchanges), exchange, reduce, total;
             pattern_builds: how often this preconditioner's sparsity pattern was built so far.
         residual : float
-            The true relative residual of x.
+            The relative residual of x (true, or with ``true_residual`` False the recurrence's).
         """
         from fixes.plugin import PRECONDITIONERS   # the plugin's numbering of them
 
@@ -322,7 +325,8 @@ class FieldComm:
                            len(mask), nslots, mask.ctypes.data, arrays[1].ctypes.data, arrays[2].ctypes.data,
                            arrays[3].ctypes.data, x.ctypes.data, float(rtol), int(maxiter),
                            PRECONDITIONERS.index(preconditioner), float(omega),
-                           -1 if pattern_key is None else int(pattern_key), int(mode), stats.ctypes.data,
+                           -1 if pattern_key is None else int(pattern_key), int(mode), int(bool(true_residual)),
+                           stats.ctypes.data,
                            residual.ctypes.data)
         if status == -1:
             raise RuntimeError("fix SINTER/COMM is missing")
@@ -433,10 +437,12 @@ class FieldComm:
         self._conductance.argtypes = [ctypes.c_int, c_long] + [c_ptr] * 6
         self._adjacency_degree = lib.sinter_adjacency_degree
         self._adjacency_degree.restype = ctypes.c_int
-        self._adjacency_degree.argtypes = [c_ptr, ctypes.c_char_p, ctypes.c_int, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long] + [c_ptr] * 3
+        self._adjacency_degree.argtypes = ([c_ptr, ctypes.c_char_p, ctypes.c_int, c_long] + [c_ptr] * 3
+                                           + [c_long, c_long] + [c_ptr] * 3)
         self._prepare, self._finish = lib.sinter_trapezoid_prepare, lib.sinter_trapezoid_finish
         self._prepare.restype = self._finish.restype = ctypes.c_int
-        head = [c_ptr, ctypes.c_char_p, ctypes.c_int, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long, c_long, c_ptr, c_ptr, c_ptr, c_ptr]
+        head = [c_ptr, ctypes.c_char_p, ctypes.c_int, c_long, c_ptr, c_ptr, c_ptr, c_long, c_long, c_long,
+                c_ptr, c_ptr, c_ptr, c_ptr]
         self._prepare.argtypes = head + [c_ptr] * 5 + [ctypes.c_double] + [c_ptr] * 7
         self._finish.argtypes = head + [c_ptr] * 6
         self._heat_rate = lib.sinter_heat_rate
@@ -497,8 +503,9 @@ class FieldComm:
         i, j = np.ascontiguousarray(i, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64)
         w, x = np.ascontiguousarray(w, dtype=float), np.ascontiguousarray(x_own, dtype=float)
         adjacency, degree = np.empty(len(x)), np.empty(len(x))
-        if self._adjacency_degree(self._handle, self._id, int(mode), len(i), i.ctypes.data, j.ctypes.data, w.ctypes.data,
-                                  len(x), nslots, x.ctypes.data, adjacency.ctypes.data, degree.ctypes.data) != 0:
+        if self._adjacency_degree(self._handle, self._id, int(mode), len(i), i.ctypes.data, j.ctypes.data,
+                                  w.ctypes.data, len(x), nslots, x.ctypes.data, adjacency.ctypes.data,
+                                  degree.ctypes.data) != 0:
             raise RuntimeError("fix SINTER/COMM is missing")
         return adjacency, degree
 
@@ -511,7 +518,8 @@ class FieldComm:
                 np.ascontiguousarray(held, dtype=np.uint8)]
         ci, cj, w, wp, wg, wt, mask = keep
         # the contact count is element 3 (trapezoid_prepare sizes phi G by it)
-        return [self._handle, self._id, int(mode), len(ci), ci.ctypes.data, cj.ctypes.data, w.ctypes.data, len(mask), nslots,
+        return [self._handle, self._id, int(mode), len(ci), ci.ctypes.data, cj.ctypes.data, w.ctypes.data, len(mask),
+                nslots,
                 len(wp), wp.ctypes.data, wg.ctypes.data, wt.ctypes.data, mask.ctypes.data, keep]
 
     def trapezoid_prepare(self, i, j, G, nslots: int, wall_p, wall_g, wall_t, held, held_value, capacity_rate,

@@ -10,10 +10,10 @@ ghosts, before a product) and ``fold`` (ghost contributions -> owners, after it)
 ``allsum`` reductions. Nothing here is proportional to the global atom count.
 
 :class:`ContactGraph` is what build_graph returns: the local graph as ``.local`` plus, built on
-first use, the global view every rank shares (per-particle arrays in rank-major order of own
-atoms, each rank's own atoms the slice ``own``) for the consumers that still want the whole
-graph (bonds and necks at accepted states, the serial reference solvers, the stagger's
-tag-indexed iterates). A fields-only solve never builds it.
+first use, the global view every rank shares (per-particle arrays in rank-major order of own atoms,
+each rank's own atoms the slice ``own``) for the consumers that still want the whole graph (bonds
+and necks at accepted states, the serial reference solvers, the stagger's tag-indexed iterates). A
+fields-only solve never builds it.
 """
 from __future__ import annotations
 
@@ -162,15 +162,15 @@ class LocalGraph:
         return self.exchange.components(self.i, self.j, connected, self.n)
 
     def compiled_pcg(self, w, free, extra, diagonal, b, x0, rtol: float, maxiter: int,
-                     preconditioner: str = "jacobi", omega: float = 1.0):
+                     preconditioner: str = "jacobi", omega: float = 1.0, **options):
         """Preconditioned CG of (diag(extra) + L)_FF x = b on own rows in the plugin's C++
         (collective): coupler.field_comm.FieldComm.pcg, whose parameters these are. Its reductions
         are counted with this graph's; the last call's statistics are kept in ``last_pcg``.
 
         Parameters
         ----------
-        w, free, extra, diagonal, b, x0, rtol, maxiter, preconditioner, omega
-            As coupler.field_comm.FieldComm.pcg.
+        w, free, extra, diagonal, b, x0, rtol, maxiter, preconditioner, omega, **options
+            As coupler.field_comm.FieldComm.pcg (options: its true_residual).
 
         Returns
         -------
@@ -181,7 +181,7 @@ class LocalGraph:
         """
         ex = self.exchange
         x, status, stats, residual = ex.pcg(self.i, self.j, w, self.n, free, extra, diagonal, b, x0, rtol, maxiter,
-                                            preconditioner, omega, mode=ex.exchange_mode(self))
+                                            preconditioner, omega, mode=ex.exchange_mode(self), **options)
         ex.reductions, ex.reduced_values = ex.reductions + stats["reductions"], ex.reduced_values + stats["reduced"]
         self.last_pcg = stats
         return x, status, stats["iterations"], residual

@@ -389,7 +389,10 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
         maxiter = kept["maxiter"]
     else:   # the largest free count over the ranks (the same cap on every rank)
         maxiter = max(100, 10 * int(free_max))
-    x, status, iterations, residual = g.compiled_pcg(w, ~is_held, extra, diagonal, rhs, x0, rtol, maxiter)
+    # the residual reported is the recurrence's the convergence test read: the true residual's
+    # product and reduction (a quarter of a two-iteration solve's products) are not paid
+    x, status, iterations, residual = g.compiled_pcg(w, ~is_held, extra, diagonal, rhs, x0, rtol, maxiter,
+                                                     true_residual=False)
     if status == 2:
         raise RuntimeError("distributed CG broke down (p.Ap <= 0); is the matrix SPD?")
     if status == 1:

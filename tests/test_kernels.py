@@ -312,3 +312,28 @@ def test_heat_step_without_its_rate_and_the_rate_later_are_bitwise_the_full_step
     assert np.count_nonzero(walls) > 0
     reference = heat_rate_local(g, trial.theta, net, joule)
     np.testing.assert_allclose(later[by_tag], reference[by_tag], rtol=0.0, atol=1e-9 * np.max(np.abs(reference)))
+
+
+def test_heat_cg_without_its_true_residual_gives_the_same_answer(bed):
+    """The compiled Jacobi CG with ``true_residual=False`` (the heat step's): the same iterate
+    bitwise and the same iterations; its reported residual is the recurrence's, which the
+    convergence test read (<= rtol), and within a factor 10 of the true one the default call
+    forms (both near rtol); one reduction (and one product) fewer."""
+    _, g = bed
+    rng = np.random.default_rng(9)
+    n = g.nlocal
+    w = rng.uniform(0.5, 2.0, g.ncontacts)
+    free = np.ones(n, dtype=bool)
+    free[g.walls["hot"].index] = False
+    extra = np.full(n, 0.3)
+    from fixes.distributed import row_sum
+
+    diagonal = row_sum(g, w) + extra
+    b, x0 = np.where(free, rng.normal(size=n), 0.0), np.zeros(n)
+    true = g.compiled_pcg(w, free, extra, diagonal, b, x0, 1e-10, 500)
+    reductions = g.last_pcg["reductions"]
+    fast = g.compiled_pcg(w, free, extra, diagonal, b, x0, 1e-10, 500, true_residual=False)
+    np.testing.assert_array_equal(fast[0], true[0])
+    assert fast[1] == true[1] == 0 and fast[2] == true[2] > 2
+    assert fast[3] <= 1e-10 and true[3] <= 1e-9 and 0.1 < fast[3] / true[3] < 10.0
+    assert g.last_pcg["reductions"] == reductions - 1

@@ -424,13 +424,15 @@ extern "C" int sinter_contacts_slots_same(void *handle, const char *id)
    2 (p.Ap <= 0: not SPD), -1 (no such fix), -2 (unknown preconditioner or mode). mode: the
    ghost exchanges, sinter_kernels.h's modes as the caller decided them for the graph (the same
    on every rank), or -1 to decide here (a pass over the contacts and, on more ranks, one
-   reduction: halo_covers). */
+   reduction: halo_covers). true_residual 0 (Jacobi only): *residual is the recurrence's at the
+   last iteration, the value the convergence test read, and the answer's own true residual is
+   not formed (one product and one reduction fewer); 1: the true residual of x. */
 extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, const int64_t *ci,
                                          const int64_t *cj, const double *w, long nlocal, long nslots,
                                          const unsigned char *is_free, const double *extra,
                                          const double *diagonal, const double *b, double *x, double rtol,
                                          long maxiter, int preconditioner, double omega, long pattern_key,
-                                         int mode, long *stats, double *residual)
+                                         int mode, int true_residual, long *stats, double *residual)
 {
   FixSinterComm *fix = comm_fix(handle, id);
   if (!fix) return -1;
@@ -612,16 +614,20 @@ extern "C" int sinter_pcg_preconditioned(void *handle, const char *id, long m, c
       for (long s = 0; s < nlocal; s++) p[s] = z[s] + beta * p[s];
       iterations++;
     }
-    // the true residual of the answer, not the recurrence's
-    apply(x, ap.data());
-    double fr_local = 0.0;
-    for (long s = 0; s < nlocal; s++) {
-      const double rs = (is_free[s] ? b[s] : 0.0) - ap[s];
-      fr_local += rs * rs;
+    // the true residual of the answer, not the recurrence's: after no iteration it is the
+    // initial one (x is x0: the same product, the same sums); without true_residual the
+    // recurrence's, which the convergence test above read (one product and reduction fewer)
+    if (true_residual && iterations > 0) {
+      apply(x, ap.data());
+      double fr_local = 0.0;
+      for (long s = 0; s < nlocal; s++) {
+        const double rs = (is_free[s] ? b[s] : 0.0) - ap[s];
+        fr_local += rs * rs;
+      }
+      double fr[1] = {fr_local};
+      allsum(fr, 1);
+      rr = fr[0];
     }
-    double fr[1] = {fr_local};
-    allsum(fr, 1);
-    rr = fr[0];
   }
   report(iterations, rr, bb);
   return status;
@@ -634,7 +640,8 @@ extern "C" int sinter_pcg(void *handle, const char *id, long m, const int64_t *c
 {
   long all[11];
   const int status = sinter_pcg_preconditioned(handle, id, m, ci, cj, w, nlocal, nslots, is_free, extra, diagonal,
-                                               b, x, rtol, maxiter, SinterPrecond::JACOBI, 1.0, -1, -1, all, residual);
+                                               b, x, rtol, maxiter, SinterPrecond::JACOBI, 1.0, -1, -1, 1, all,
+                                               residual);
   std::copy(all, all + 3, stats);
   return status;
 }
