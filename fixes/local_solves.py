@@ -379,7 +379,11 @@ def _compiled_trapezoidal_step(g, kernels, theta_now, theta_star, is_held, capac
         extra, diagonal, x0, base = kept["extra"], kept["diagonal"], kept["x0"], kept["base"]
         # phi G as trapezoid_prepare forms it: not kept, it is as large as the contact list
         w = phi * np.asarray(network.conductance, dtype=float)
-        slots = g.spread(theta_star)   # theta* per slot, as trapezoid_prepare fills it
+        if mode == kernels.EXCHANGE_MODES["none"]:   # no ghost slot is read: as trapezoid_prepare, no exchange
+            slots = np.empty(g.n)
+            slots[:g.nlocal] = theta_star
+        else:   # theta* per slot (every ghost, so also the direct halo's), as trapezoid_prepare fills it
+            slots = g.spread(theta_star)
         # trapezoid_prepare's operations on these numbers (rate* = base + H, then the rhs)
         rhs = np.where(is_held, 0.0, (1.0 - phi) * rate_now + phi * (base + joule_next))
     else:

@@ -7,7 +7,8 @@ along y), an atom map, two walls along x (one conducting, one held). On one rank
 mode is "none" (the atom map puts every partner on an own atom: no exchange), on two "direct"
 (fix SINTER/COMM's halo of the contacts). The same graph with the mode forced to "lammps" is
 the old path. Compared per atom id with no tolerance: the heat step (theta, rate, wall power),
-the heat rate, eq 42's adjacency and degree sums and the current's solve (mdic). With one
+the heat rate, a re-solve with another Joule heat on the kept operator, eq 42's adjacency and
+degree sums and the current's solve (mdic). With one
 remote image per atom (the map) and at most one other rank, every own row receives at most one
 nonzero ghost sum in either path, so the sums are bitwise the same; with more peers the order
 of the folded terms may differ (1e-15 relative). Rank 0 prints one JSON line: the modes and, per
@@ -82,12 +83,17 @@ def run(g) -> tuple[dict, dict]:
     before = g.exchange.counts(), g.exchange.reductions
     step = trapezoidal_step_local(g, theta, capacity, 0.01, net, joule, rate_now, held=held, held_temperature=900.0)
     after = g.exchange.counts(), g.exchange.reductions
+    memo = {}   # a re-solve with another Joule heat: the kept operator, theta* spread by the mode
+    trapezoidal_step_local(g, theta, capacity, 0.01, net, joule, rate_now, held=held, held_temperature=900.0,
+                           memo=memo)
+    kept = trapezoidal_step_local(g, theta, capacity, 0.01, net, 2.0 * joule, rate_now, held=held,
+                                  held_temperature=900.0, memo=memo)
     rate, walls = heat_rate_at(g, net, theta, joule)
     adjacency, degree = g.exchange.adjacency_degree(g.i, g.j, area, x_own, g.n, mode=g.exchange.exchange_mode(g))
     electrodes = [(g.walls["cold"].index, 2e3), (held, 0.0)]
     current = zohdi_current_local(g, area, electrodes, closed=True, rtol=1e-10, preconditioner="mdic")
     values = {"theta": step.theta, "rate": step.rate, "walls": step.wall_power, "heat_rate": rate,
-              "heat_walls": walls, "adjacency": adjacency, "degree": degree, "J": current.J}
+              "heat_walls": walls, "kept_theta": kept.theta, "kept_rate": kept.rate, "adjacency": adjacency, "degree": degree, "J": current.J}
     counts = {"exchanges": after[0][2] - before[0][2], "reductions": after[1] - before[1],
               "values_packed": after[0][0] + after[0][1] - before[0][0] - before[0][1],
               "heat_iterations": step.iterations, "current_iterations": current.iterations}
