@@ -19,7 +19,9 @@ with N and with ranks shows. The full run adds the 20000 bed on 2 ranks with no 
 line, LAMMPS's own grid, what a user gets (for this bed, whose x extent is the longest, LAMMPS
 cuts across x, ``2 by 1 by 1``: one rank boundary across the current's path, not two along it;
 ``..._processors_211`` keys, named by the grid LAMMPS chose), beside the headline. Every case
-records the grid LAMMPS reported (``grid``, from log.lammps). The ghost cutoff is the shipped
+records the grid LAMMPS reported (``grid``, from log.lammps). The full run repeats every
+configuration REPEATS times, the configurations in turn, and keeps the repeat with the median
+window time (``window_s_repeats``: all of them); quick mode runs each once. The ghost cutoff is the shipped
 scenes' rule (coupler/bench/coupling.py ``GHOST_CUTOFF``). Goal (issues 8 and 16): speed-up >= 1.6
 at 20000 (quick mode measures 4000 only).
 Returns and writes ``out_dir/mpi_scaling.json``.
@@ -36,6 +38,8 @@ from coupler.bench.coupling import bed_atoms, run_child, write_bed_script
 SIZES_FULL = (4000, 20000)
 SIZES_QUICK = (4000,)
 STEPS = {4000: 30, 20000: 12}
+BENCH_VERSION = 2   # 2: median of REPEATS repeats per configuration (1: one run each)
+REPEATS = 3   # full mode: each configuration 3 times, in turn; a case is its median repeat
 PLATEN_SPEED = 0.5
 GOAL = 1.6
 HEADLINE = (f"speedup_2_over_1_ratio_{bed_atoms(SIZES_FULL[-1])}",   # the README row (_readme.py)
@@ -81,6 +85,13 @@ def _case(n: int, ranks: int, work: pathlib.Path, processors: str | None = "1 2 
                                  / max(sum(f["total"] for f in d["solves"].values()), 1e-300))
                                 for d in got["ranks_detail"]),
     }
+
+
+def _median_case(repeats: list) -> dict:
+    """The repeat whose window time is the median (its own stage timings with it), and every
+    repeat's window time (``window_s_repeats``, s)."""
+    ordered = sorted(repeats, key=lambda c: c["window_s"])
+    return {**ordered[len(ordered) // 2], "window_s_repeats": [c["window_s"] for c in repeats]}
 
 
 def child_main(script: str, out: str) -> None:
@@ -170,9 +181,16 @@ def run(out_dir: pathlib.Path, quick: bool = False) -> dict:
     work = (out_dir / "mpi_scaling_runs").resolve()
     work.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    cases = [_case(n, ranks, work) for n in (SIZES_QUICK if quick else SIZES_FULL) for ranks in (1, 2)]
+    configs = [(n, ranks, "1 2 1") for n in (SIZES_QUICK if quick else SIZES_FULL) for ranks in (1, 2)]
     if not quick:   # the same bed on LAMMPS's own grid (across the current's path: one rank boundary, not two)
-        cases.append(_case(SIZES_FULL[-1], 2, work, processors=None))
+        configs.append((SIZES_FULL[-1], 2, None))
+    repeats = 1 if quick else REPEATS
+    runs = {config: [] for config in configs}
+    for _ in range(repeats):   # the configurations in turn, so that a slow spell of this shared machine
+        for config in configs:  # falls on one repeat of each rather than on all repeats of one
+            n, ranks, processors = config
+            runs[config].append(_case(n, ranks, work, processors=processors))
+    cases = [_median_case(runs[config]) for config in configs]
     result = {"benchmark": "mpi_scaling", "quick": quick, "cases": cases}
     for c in cases:
         if c["ranks"] > 1 and c["processors"] != "1 2 1":
