@@ -37,8 +37,8 @@ from coupler.bench.coupling import bed_atoms, run_child, write_bed_script
 
 SIZES_FULL = (4000, 20000)
 SIZES_QUICK = (4000,)
-STEPS = {4000: 30, 20000: 12}
-BENCH_VERSION = 2   # 2: median of REPEATS repeats per configuration (1: one run each)
+STEPS = {4000: 30, 20000: 36}   # windows of one step; 36 at 2e4: 12 (version 1) lasted 0.35-0.6 s, as short as a burst of this shared machine
+BENCH_VERSION = 2   # 2: median of REPEATS repeats per configuration, 36 windows at 2e4 (1: one run each, 12)
 REPEATS = 3   # full mode: each configuration 3 times, in turn; a case is its median repeat
 PLATEN_SPEED = 0.5
 GOAL = 1.6
