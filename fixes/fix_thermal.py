@@ -494,14 +494,12 @@ class ThermalFix(SinterFix):
             eng.field("temperature")[...] = theta_now if local else theta_now[own]
             return
         self.skipped_note = False
-        if local:
-            pass   # solved above, with the test
-        elif self.tables is None:
+        if not local and self.tables is None:   # (distributed: solved above, with the test)
             step = thermal.trapezoidal_step(
                 theta_now, self.heat_capacity(g), ctx.dt, net, heat, rate_now,
                 phi=ctx.phi, dirichlet_particles=held, dirichlet_temperature=held_t, solver=self.solver,
                 patterns=self.patterns)
-        else:
+        elif not local:
             try:
                 step = enthalpy.enthalpy_step(
                     theta_now, g.mass, g.type, self.tables[0], ctx.dt, lambda theta: self.network(g, theta)[0],
