@@ -176,7 +176,7 @@ class Engine:
         self._restored: Checkpoint | None = None
         self._plugin_walls: list[str] = []
         self._checkpoints = 0
-        self._order_memo = None   # [local tags, their stable argsort, its inverse or None]: tag_order()
+        self._order_memo = None   # [local tags, their stable argsort, its inverse or None]: tag_order(), tag_rank()
         # what the commands so far could read of a fix's global values (fix_reference_possible)
         self._fix_names: set[str] = set()   # NAME of every f_NAME in a command
         self._assembled_names = False       # a command may assemble a name by substitution
@@ -762,9 +762,15 @@ class Engine:
             memo = self._order_memo = [tags.copy(), order, None]
         return memo[1]
 
-    def _rank_of_tags(self) -> np.ndarray:
+    def tag_rank(self) -> np.ndarray:
         """Each local atom's position among the sorted local tags (the inverse of
-        :meth:`tag_order`; what ``np.searchsorted(sorted_tags, tags)`` gives for unique tags)."""
+        :meth:`tag_order`; what ``np.searchsorted(sorted_tags, tags)`` gives for unique tags),
+        kept with it (a read-only array).
+
+        Returns
+        -------
+        ndarray of int
+        """
         order = self.tag_order()
         memo = self._order_memo
         if memo[2] is None:
@@ -926,7 +932,7 @@ class Engine:
         same = self.comm.allreduce(bool(same_here), op=MPI.LAND) if self.comm.Get_size() > 1 else same_here
         if same:
             # the checkpoint's tags are sorted and unique: atom k's row there is its rank among them
-            index = self._rank_of_tags()
+            index = self.tag_rank()
             for name in wanted:
                 self.atoms(name)[...] = cp.arrays[name][index]
             return False

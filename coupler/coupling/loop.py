@@ -236,7 +236,7 @@ class WindowLoop:
                 host.hook(api.AFTER_MECHANICS, ctx)
                 host.iterations += 1
                 # the iterates on this rank's rows (atoms that changed rank in the pass exchanged)
-                aligned = rows.align(eng.tags(), order=eng.tag_order())
+                aligned = rows.align(eng.tags(), rank=eng.tag_rank())
                 iterates = aligned.collect([eng.atoms("x")] + [eng.field(m.field) for m in measures[1:]])
                 if k > 1 and len(measures) > 1 and host.acceleration.active:
                     iterates[1:] = self._accelerate(measures[1:], iterates[1:], rows, aligned)

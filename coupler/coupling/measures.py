@@ -178,7 +178,7 @@ class WindowRows:
         self.comm.Allreduce(local, out, op=MPI.SUM)
         return out
 
-    def align(self, tags_now: np.ndarray, adopt: bool = True, order: np.ndarray | None = None) -> "Alignment":
+    def align(self, tags_now: np.ndarray, adopt: bool = True, rank: np.ndarray | None = None) -> "Alignment":
         """The map between this rank's rows and the atoms it owns now (collective).
 
         Parameters
@@ -187,16 +187,16 @@ class WindowRows:
             The tags of the local atoms now, in LAMMPS's local order.
         adopt : bool
             Atoms in nobody's rows become rows of their owner (False: they are left out).
-        order : ndarray of int, optional
-            The stable argsort of ``tags_now`` (coupler.engine.Engine.tag_order): when the sorted
-            tags are these rows (no atom came, went or changed rank), each atom's row is its
-            rank among them, without a search.
+        rank : ndarray of int, optional
+            Each atom's position among the sorted ``tags_now`` (coupler.engine.Engine.tag_rank):
+            when the sorted tags are these rows (no atom came, went or changed rank), that
+            position is the atom's row, without a search.
 
         Returns
         -------
         Alignment
         """
-        return Alignment(self, np.asarray(tags_now, dtype=np.int64), adopt, order)
+        return Alignment(self, np.asarray(tags_now, dtype=np.int64), adopt, rank)
 
     def realign(self, old_tags: np.ndarray, arrays: list) -> list:
         """Arrays over the rows ``old_tags`` of an earlier window, on this window's rows (rows of
@@ -262,14 +262,13 @@ class Alignment:
         Whether atoms in nobody's rows become rows of their owner.
     """
 
-    def __init__(self, rows: WindowRows, tags_now: np.ndarray, adopt: bool, order: np.ndarray | None = None):
+    def __init__(self, rows: WindowRows, tags_now: np.ndarray, adopt: bool, rank: np.ndarray | None = None):
         self.rows = rows
         self.tags_now = tags_now
-        if order is not None and len(tags_now) == len(rows.tags) and np.array_equal(tags_now[order], rows.tags):
-            # the rows are these atoms' tags, sorted: an atom's row is its place in that order
-            self.row = np.empty(len(order), dtype=np.int64)
-            self.row[order] = np.arange(len(order))
-            self.present = np.ones(len(order), dtype=bool)
+        if rank is not None and len(tags_now) == len(rows.tags) and np.array_equal(rows.tags[rank], tags_now):
+            # the rows are these atoms' tags, sorted (rank is a permutation): an atom's row is its place
+            self.row = rank
+            self.present = np.ones(len(rank), dtype=bool)
         else:
             self.row, self.present = rows.lookup(tags_now)
         complete = bool(self.present.all()) and len(tags_now) == len(rows.tags)
